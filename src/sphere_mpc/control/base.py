@@ -1,0 +1,97 @@
+"""The one contract every outer (PC-side) controller implements: PID, MPC, MPC-PID and what comes later.
+
+The outer controller runs at ``timing.outer_rate_hz`` (100 Hz). Each cycle it gets the flight controller's
+latest (filtered) measurement and the current reference, and returns a :class:`Command` for the flight
+controller: desired body rates plus collective thrust (``RATES``, flown by the 200 Hz rate PID whose gains
+the controller names), or torques plus thrust (``TORQUES``, straight to the mixer: variant ``mpc``).
+
+Conventions: SI units, radians; Euler angles are ZYX (yaw, pitch, roll) of the body-to-world rotation,
+given as ``[roll, pitch, yaw]``; body rates ``[p, q, r]`` in the body frame; z up (altitude).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..params import PidGains
+
+
+class CommandMode(enum.IntEnum):
+    RATES = 0  # setpoint = desired body rates (rad/s), flown by the flight controller's rate PID
+    TORQUES = 1  # setpoint = body torques (N m), straight to the mixer
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the flight controller reports to the outer loop (after its 10 ms low-pass)."""
+
+    t_s: float
+    euler_rad: np.ndarray  # (3,) roll, pitch, yaw
+    rates_rad_s: np.ndarray  # (3,) body rates p, q, r
+    z_m: float  # altitude, up
+    vz_m_s: float  # vertical rate, up
+    voltage_v: float  # battery voltage
+
+    def problem(self, max_angle_rad: float = math.pi, max_rate_rad_s: float = 50.0) -> str | None:
+        """Why this measurement must not be used (non-finite or out of range), or None if it is fine."""
+        vals = (*self.euler_rad, *self.rates_rad_s, self.z_m, self.vz_m_s, self.voltage_v)
+        if not all(math.isfinite(float(v)) for v in vals):
+            return "non-finite sensor value"
+        if np.any(np.abs(self.euler_rad[:2]) > max_angle_rad):
+            return "attitude out of range"
+        if np.any(np.abs(self.rates_rad_s) > max_rate_rad_s):
+            return f"body rate above {max_rate_rad_s} rad/s"
+        if not 0.0 < self.voltage_v < 100.0:
+            return "battery voltage out of range"
+        return None
+
+
+@dataclass(frozen=True)
+class Command:
+    """Setpoint for the flight controller."""
+
+    mode: CommandMode
+    setpoint: np.ndarray  # (3,) desired body rates rad/s (RATES) or torques N m (TORQUES)
+    thrust_n: float  # collective thrust, N
+
+    def as_array(self) -> np.ndarray:
+        """[mode, s0, s1, s2, thrust_n] as float64 (the simulator's and the link's packet payload)."""
+        return np.array([float(self.mode), *self.setpoint, self.thrust_n], dtype=float)
+
+
+@dataclass
+class ControllerStats:
+    """Counters every controller keeps (reported in the CLI JSON)."""
+
+    solve_times_s: list[float] = field(default_factory=list)
+    fallbacks: int = 0
+    rejected_measurements: int = 0
+    events: list[str] = field(default_factory=list)
+
+    def log(self, t_s: float, what: str) -> None:
+        if len(self.events) < 1000:  # bounded: a long run with a bad sensor must not grow without limit
+            self.events.append(f"t={t_s:.3f}s {what}")
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Outer-loop controller contract. See the module docstring."""
+
+    name: str
+    #: gains of the flight controller's 200 Hz rate loop (roll, pitch, yaw) when mode is RATES, else None
+    inner_rate_gains: tuple[PidGains, PidGains, PidGains] | None
+    stats: ControllerStats
+
+    def reset(self) -> None:
+        """Forget all internal state (integrators, buffers, warm starts)."""
+
+    def set_input_delay(self, delay_s: float) -> None:
+        """Tell the controller the command latency to the flight controller (configured or measured)."""
+
+    def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
+        """One outer-loop cycle. ``reference`` is ``[z_m, roll, pitch, yaw]`` (rad) now."""

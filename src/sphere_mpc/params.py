@@ -1,0 +1,516 @@
+"""Parameters: the paper's Table II / Table III defaults, the values it leaves out, loading and validation.
+
+Every value carries its unit in its name and, in the comment beside it, where it comes from.
+Two named sets ship (``NAMED_SETS``): ``paper-corrected`` (the default) and ``paper-table2``, which is
+Table II exactly as printed (its inertia violates the triangle inequality; see ``validate_inertia``).
+
+A TOML file given with ``--params FILE`` overrides fields of a base set (key ``base``, default
+``paper-corrected``), table by table::
+
+    base = "paper-table2"
+    [vehicle]
+    mass_kg = 1.5
+    [battery]
+    soc_initial = 0.6
+
+Unknown keys, wrong types and out-of-range values raise :class:`~sphere_mpc.errors.ConfigError` with one
+line naming the offending key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+from .errors import ConfigError, PhysicsWarning
+
+GRAVITY_M_S2 = 9.80665
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def _finite(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value)):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Rigid body, rotors and aerodynamics (paper Table II plus what it leaves out)."""
+
+    mass_kg: float = 1.277  # Table II
+    arm_length_m: float = 0.110  # Table II, d
+    thrust_coeff_n_s2: float = 1.5784e-6  # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
+    drag_torque_coeff_nm_s2: float = 1.4280e-8  # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
+    rotor_thrust_min_n: float = 0.0  # Table II (u_min, u_max), read per rotor (DESIGN.md)
+    rotor_thrust_max_n: float = 9.5
+    # Table II prints J_x = 8.810e-2; the corrected set uses J_x = J_y (see module docstring).
+    inertia_kg_m2: tuple[float, float, float] = (2.203e-2, 2.203e-2, 4.227e-2)
+    # Not in the paper. A 6-inch, ~6 g propeller as a slender rod (m L^2 / 12 = 1.2e-5) plus a motor bell
+    # (~1e-6): J_r ~ 1.3e-5 kg m^2.
+    rotor_inertia_kg_m2: float = 1.3e-5
+    # Not in the paper. First-order lag of a brushless motor with a 6-inch prop; identified values for this
+    # class are 15-50 ms (e.g. Bangura & Mahony 2012; RotorPy's Crazyflie uses 50 ms for a tiny rotor).
+    motor_time_constant_s: float = 0.020
+    # Not in the paper ("+50 % drag" in Table IV scales these). A ~0.4 m lattice sphere: 0.5 rho Cd A with
+    # Cd ~ 0.3, A ~ 0.126 m^2 gives 0.023 N s^2/m^2; a linear term for rotor-induced drag (blade flapping).
+    drag_linear_n_s_m: float = 0.10
+    drag_quadratic_n_s2_m2: float = 0.023
+    # Rotational damping (rotor inflow asymmetry and cage); small, but scaled by Table IV like the above.
+    rot_drag_linear_nm_s: float = 2.0e-3
+    rot_drag_quadratic_nm_s2: float = 2.0e-4
+    gravity_m_s2: float = GRAVITY_M_S2
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "arm_length_m", "thrust_coeff_n_s2", "drag_torque_coeff_nm_s2",
+                     "rotor_thrust_max_n", "motor_time_constant_s", "gravity_m_s2"):
+            _positive(f"vehicle.{name}", getattr(self, name))
+        for name in ("rotor_thrust_min_n", "rotor_inertia_kg_m2", "drag_linear_n_s_m", "drag_quadratic_n_s2_m2",
+                     "rot_drag_linear_nm_s", "rot_drag_quadratic_nm_s2"):
+            _non_negative(f"vehicle.{name}", getattr(self, name))
+        if self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
+            raise ConfigError("vehicle.rotor_thrust_min_n must be below vehicle.rotor_thrust_max_n")
+        if len(self.inertia_kg_m2) != 3:
+            raise ConfigError("vehicle.inertia_kg_m2 must have three entries (J_x, J_y, J_z)")
+        for j in self.inertia_kg_m2:
+            _positive("vehicle.inertia_kg_m2", j)
+        if 4 * self.rotor_thrust_max_n <= self.mass_kg * self.gravity_m_s2:
+            raise ConfigError(
+                f"vehicle: four rotors at {self.rotor_thrust_max_n} N cannot lift "
+                f"{self.mass_kg} kg (needs {self.mass_kg * self.gravity_m_s2:.2f} N)")
+
+    @property
+    def hover_thrust_n(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+    @property
+    def rotor_speed_max_rad_s(self) -> float:
+        return math.sqrt(self.rotor_thrust_max_n / self.thrust_coeff_n_s2)
+
+    @property
+    def rotor_speed_min_rad_s(self) -> float:
+        return math.sqrt(self.rotor_thrust_min_n / self.thrust_coeff_n_s2)
+
+    @property
+    def hover_rotor_speed_rad_s(self) -> float:
+        return math.sqrt(self.hover_thrust_n / 4 / self.thrust_coeff_n_s2)
+
+
+def inertia_triangle_violation(inertia_kg_m2: tuple[float, float, float]) -> str | None:
+    """Return a description of the violated triangle inequality, or None if the inertia is physical.
+
+    A rigid body's principal moments satisfy J_i <= J_j + J_k for every permutation; Table II's
+    J_x = 8.810e-2 > J_y + J_z = 6.430e-2 does not.
+    """
+    names = ("J_x", "J_y", "J_z")
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        if inertia_kg_m2[i] > inertia_kg_m2[j] + inertia_kg_m2[k] * (1 + 1e-12):
+            return (f"inertia {names[i]}={inertia_kg_m2[i]:.4g} exceeds {names[j]}+{names[k]}="
+                    f"{inertia_kg_m2[j] + inertia_kg_m2[k]:.4g} kg m^2: violates the triangle inequality, "
+                    f"no rigid body has it")
+    return None
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """A 3S LiPo as a Thevenin model (open-circuit voltage(SoC), R0, one RC pair). Not in the paper.
+
+    3S because Table I's regression gives duties inside 0..1000 at 10-12.6 V for the hover and full rotor
+    speeds; 2.2 Ah and 12 mOhm/cell are typical for a 1.3 kg quadrotor's pack.
+    """
+
+    cells: int = 3
+    capacity_ah: float = 2.2
+    r0_ohm: float = 0.036
+    r1_ohm: float = 0.015
+    c1_farad: float = 2000.0  # R1 C1 = 30 s polarisation time constant
+    soc_initial: float = 0.95
+    # Electrical -> shaft power efficiency of motor + ESC: current = shaft power / (efficiency * V).
+    efficiency: float = 0.70
+    # Per-cell open-circuit voltage against state of charge (typical LiPo discharge curve).
+    ocv_soc: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+    ocv_cell_v: tuple[float, ...] = (3.27, 3.61, 3.69, 3.73, 3.77, 3.79, 3.82, 3.87, 3.92, 4.00, 4.08, 4.20)
+    # An ideal battery holds its open-circuit voltage at soc_initial forever (for tests and ablations).
+    ideal: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.cells, int) or self.cells < 1:
+            raise ConfigError(f"battery.cells must be an integer >= 1, got {self.cells!r}")
+        for name in ("capacity_ah", "c1_farad", "efficiency"):
+            _positive(f"battery.{name}", getattr(self, name))
+        for name in ("r0_ohm", "r1_ohm"):
+            _non_negative(f"battery.{name}", getattr(self, name))
+        if not 0.0 <= self.soc_initial <= 1.0:
+            raise ConfigError(f"battery.soc_initial must be in [0, 1], got {self.soc_initial!r}")
+        if self.efficiency > 1.0:
+            raise ConfigError(f"battery.efficiency must be <= 1, got {self.efficiency!r}")
+        if len(self.ocv_soc) != len(self.ocv_cell_v) or len(self.ocv_soc) < 2:
+            raise ConfigError("battery.ocv_soc and battery.ocv_cell_v must have the same length >= 2")
+        if any(b <= a for a, b in zip(self.ocv_soc, self.ocv_soc[1:], strict=False)):
+            raise ConfigError("battery.ocv_soc must be strictly increasing")
+
+    def open_circuit_v(self, soc: float) -> float:
+        import numpy as np
+
+        return self.cells * float(np.interp(soc, self.ocv_soc, self.ocv_cell_v))
+
+
+@dataclass(frozen=True)
+class EscParams:
+    """The paper's duty-cycle regression (eq. 12, Table I): eta = a0 + a_w * w - a_v * V.
+
+    Duty is in per mille of the ESC's full range (0..1000); eq. 12 gives 720 at hover on a 3S pack.
+    """
+
+    intercept: float = 1065.1  # Table I
+    coeff_rotor_speed: float = 0.098375  # Table I, per rad/s
+    coeff_voltage: float = -41.317  # Table I, per volt
+    duty_min: float = 0.0
+    duty_max: float = 1000.0
+    # Without voltage compensation the flight controller assumes this voltage (the one it was tuned at:
+    # the loaded pack at the start of a flight).
+    calibration_voltage_v: float = 11.7
+
+    def __post_init__(self) -> None:
+        _finite("esc.intercept", self.intercept)
+        _positive("esc.coeff_rotor_speed", self.coeff_rotor_speed)
+        _finite("esc.coeff_voltage", self.coeff_voltage)
+        _positive("esc.calibration_voltage_v", self.calibration_voltage_v)
+        if self.duty_min >= self.duty_max:
+            raise ConfigError("esc.duty_min must be below esc.duty_max")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """IMU and the flight controller's measurements (noise as 1-sigma per sample)."""
+
+    gyro_noise_rad_s: float = 2.0e-3  # MPU-6000 class, 400 Hz, with vibration
+    gyro_bias_rad_s: float = 2.0e-3  # residual after start-up calibration: 1-sigma of a constant bias
+    attitude_noise_rad: float = 1.5e-3  # attitude estimate of the flight controller
+    altitude_noise_m: float = 0.01
+    vertical_rate_noise_m_s: float = 0.02
+    voltage_noise_v: float = 0.02
+    filter_time_constant_s: float = 0.010  # paper section III: 10 ms low-pass before the PID
+    noise: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name != "noise":
+                _non_negative(f"sensors.{f.name}", getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class TimingParams:
+    """Loop rates (paper section III). The scheduler runs on the least common multiple of all rates."""
+
+    plant_rate_hz: int = 1000
+    imu_rate_hz: int = 400
+    inner_rate_hz: int = 200
+    outer_rate_hz: int = 100
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+                raise ConfigError(f"timing.{f.name} must be a positive integer (Hz), got {v!r}")
+        if self.base_rate_hz > 1_000_000:
+            raise ConfigError("timing: the rates' least common multiple exceeds 1 MHz; choose commensurate rates")
+
+    @property
+    def base_rate_hz(self) -> int:
+        return math.lcm(self.plant_rate_hz, self.imu_rate_hz, self.inner_rate_hz, self.outer_rate_hz)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Discrete per-sample PID gains: u = kp e + ki sum(e) + kd (e_k - e_{k-1}) (DESIGN.md reading)."""
+
+    kp: float
+    ki: float
+    kd: float
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            _non_negative(f"gain {name}", getattr(self, name))
+
+    @classmethod
+    def from_table(cls, kp: float, ki: float, kd: float) -> PidGains:
+        """Table III prints gains multiplied by 1000."""
+        return cls(kp / 1000.0, ki / 1000.0, kd / 1000.0)
+
+
+def _axis_gains(*triples: tuple[float, float, float]) -> tuple[PidGains, PidGains, PidGains]:
+    return tuple(PidGains.from_table(*t) for t in triples)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class PidParams:
+    """The dual-loop cascaded PID (Table III "PID") and the MPC-PID inner loop gains (Table III "MPC-PID")."""
+
+    # Table III, PID, attitude loop (roll, pitch, yaw): rad in, rad/s out.
+    angle_gains: tuple[PidGains, PidGains, PidGains] = _axis_gains((3500, 5, 6000), (1500, 2, 100), (3000, 1, 100))
+    # Table III, PID, angular velocity loop: rad/s in, N m out.
+    rate_gains: tuple[PidGains, PidGains, PidGains] = _axis_gains((3000, 1, 4000), (2000, 10, 350), (3500, 5, 150))
+    # Table III, MPC-PID inner rate loop.
+    mpc_rate_gains: tuple[PidGains, PidGains, PidGains] = _axis_gains((2500, 1, 4000), (2000, 5, 3500),
+                                                                      (3500, 3, 100))
+    rate_limit_rad_s: float = 4.0  # output limit of the angle loop (about 230 deg/s)
+    angle_integral_limit: float = 0.5  # anti-windup clamp on ki * sum(e), rad/s
+    rate_integral_limit_nm: float = 0.2  # anti-windup clamp on the rate loop's integral term, N m
+    derivative_filter_hz: float = 40.0  # first-order low-pass on the D term (0 disables)
+    derivative_on_measurement: bool = True  # no derivative kick on setpoint steps
+    # Altitude hold (not in the paper; SI gains): thrust = m g + kp e + ki int(e) - kd z_dot, tilt-compensated.
+    altitude_kp_n_m: float = 11.5
+    altitude_ki_n_m_s: float = 3.0
+    altitude_kd_n_s_m: float = 7.7
+    altitude_integral_limit_n: float = 4.0
+    tilt_compensation: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("rate_limit_rad_s",):
+            _positive(f"pid.{name}", getattr(self, name))
+        for name in ("angle_integral_limit", "rate_integral_limit_nm", "derivative_filter_hz", "altitude_kp_n_m",
+                     "altitude_ki_n_m_s", "altitude_kd_n_s_m", "altitude_integral_limit_n"):
+            _non_negative(f"pid.{name}", getattr(self, name))
+        for name in ("angle_gains", "rate_gains", "mpc_rate_gains"):
+            g = getattr(self, name)
+            if len(g) != 3 or not all(isinstance(x, PidGains) for x in g):
+                raise ConfigError(f"pid.{name} must be three [kp, ki, kd] triples (roll, pitch, yaw)")
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """Condensed MPC (Algorithm 1, Table III "MPC-PID") and its mechanisms (Algorithm 2, eq. 8-13)."""
+
+    horizon: int = 20  # Table III N
+    step_s: float = 0.020  # Table III dt: prediction step (the MPC is re-solved at the outer rate)
+    wq: tuple[float, float, float, float] = (90.0, 2.0, 2.0, 2.0)  # Table III W_q on [z, phi, theta, psi]
+    wr: tuple[float, float, float, float] = (5.0, 0.5, 0.5, 0.5)  # Table III W_r on [T, tau_x, tau_y, tau_z]
+    terminal_cost: bool = False
+    angle_limit_rad: float | None = None
+    rate_limit_rad_s: float | None = None
+    delay_compensation: bool = True
+    suppression: bool = True  # Algorithm 2 disturbance suppression
+    relinearize: bool = False  # Algorithm 2 line 5 re-linearises every cycle
+    voltage_compensation: bool = True  # eq. 12 with the measured voltage
+    disturbance_threshold: float = 0.5  # Th on |measured - predicted| per cycle, rad/s (and m/s for z-rate)
+    disturbance_gain: float = 0.1  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
+    disturbance_decay: float = 0.8  # per-cycle decay of the held estimate once below Th
+    lookahead_steps: int = 1  # eq. 13 Tm: desired rate = the plan's rate this many steps ahead
+    max_solve_time_s: float = 0.008  # a solve slower than this is treated as a time-out (fallback)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ConfigError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
+        _positive("mpc.step_s", self.step_s)
+        _positive("mpc.max_solve_time_s", self.max_solve_time_s)
+        if len(self.wq) != 4 or len(self.wr) != 4:
+            raise ConfigError("mpc.wq and mpc.wr must have four entries")
+        for w in (*self.wq, *self.wr):
+            _non_negative("mpc weight", w)
+        for name in ("disturbance_threshold", "disturbance_gain"):
+            _non_negative(f"mpc.{name}", getattr(self, name))
+        if not 0.0 <= self.disturbance_decay < 1.0:
+            raise ConfigError(f"mpc.disturbance_decay must be in [0, 1), got {self.disturbance_decay!r}")
+        if not isinstance(self.lookahead_steps, int) or not 1 <= self.lookahead_steps <= self.horizon:
+            raise ConfigError("mpc.lookahead_steps must be an integer in [1, horizon]")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything a simulation or a flight needs."""
+
+    name: str = "paper-corrected"
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    esc: EscParams = field(default_factory=EscParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    timing: TimingParams = field(default_factory=TimingParams)
+    pid: PidParams = field(default_factory=PidParams)
+    mpc: MpcParams = field(default_factory=MpcParams)
+
+    def warnings(self) -> list[str]:
+        """Physically doubtful but accepted values, as one-line messages."""
+        out = []
+        v = inertia_triangle_violation(self.vehicle.inertia_kg_m2)
+        if v:
+            out.append(f"params '{self.name}': {v}")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return _to_plain(self)
+
+
+def _to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [_to_plain(x) for x in obj]
+    return obj
+
+
+def paper_corrected() -> Params:
+    """Default: Table II with J_x = J_y = 2.203e-2 (symmetric, satisfies the triangle inequality)."""
+    return Params()
+
+
+def paper_table2() -> Params:
+    """Table II exactly as printed, J_x = 8.810e-2 included."""
+    return Params(name="paper-table2", vehicle=VehicleParams(inertia_kg_m2=(8.810e-2, 2.203e-2, 4.227e-2)))
+
+
+NAMED_SETS = {"paper-corrected": paper_corrected, "paper-table2": paper_table2}
+DEFAULT_SET = "paper-corrected"
+
+
+def _coerce(key: str, hint: Any, value: Any, current: Any) -> Any:
+    """Convert a TOML value to the dataclass field's type, or raise ConfigError naming ``key``."""
+    origin = get_origin(hint)
+    args = get_args(hint)
+    if dataclasses.is_dataclass(current) and not isinstance(current, type):
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key} must be a table")
+        return _override(current, value, key)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} must be an array, got {value!r}")
+        if args and args[-1] is Ellipsis:
+            return tuple(_coerce(key, args[0], v, None) for v in value)
+        if len(value) != len(args):
+            raise ConfigError(f"{key} must have {len(args)} entries, got {len(value)}")
+        out = []
+        for a, v, c in zip(args, value, current, strict=True):
+            if a is PidGains:
+                if not (isinstance(v, list) and len(v) == 3):
+                    raise ConfigError(f"{key} entries must be [kp, ki, kd] (Table III scale, x1000)")
+                kp, ki, kd = (_coerce(key, float, x, None) for x in v)
+                out.append(PidGains.from_table(kp, ki, kd))
+            else:
+                out.append(_coerce(key, a, v, c))
+        return tuple(out)
+    if args and type(None) in args:  # Optional[X]
+        inner = [a for a in args if a is not type(None)][0]
+        return _coerce(key, inner, value, current)
+    raise ConfigError(f"{key}: unsupported value {value!r}")  # pragma: no cover
+
+
+def _override(obj: Any, table: Mapping[str, Any], prefix: str) -> Any:
+    hints = get_type_hints(type(obj))
+    names = {f.name for f in fields(obj)}
+    changes = {}
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if k not in names:
+            raise ConfigError(f"unknown parameter '{key}' (known: {', '.join(sorted(names))})")
+        changes[k] = _coerce(key, hints[k], v, getattr(obj, k))
+    try:
+        return replace(obj, **changes)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{prefix or 'params'}: {exc}") from None
+
+
+def params_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Params:
+    """Build Params from a plain mapping (a parsed TOML document) on top of its ``base`` set."""
+    data = dict(data)
+    base = data.pop("base", DEFAULT_SET)
+    if base not in NAMED_SETS:
+        raise ConfigError(f"{source}: unknown base parameter set '{base}' (known: {', '.join(NAMED_SETS)})")
+    params = NAMED_SETS[base]()
+    name = data.pop("name", f"{base}+{Path(source).name}")
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: name must be a string")
+    try:
+        params = _override(params, data, "")
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return replace(params, name=name)
+
+
+def load_params(spec: str | Path | None = None) -> Params:
+    """Load a named set (``paper-corrected``, ``paper-table2``) or a TOML file; None gives the default.
+
+    Raises ConfigError (one line) on a missing, unreadable, malformed or out-of-range file.
+    Physically doubtful values are accepted and reported as :class:`PhysicsWarning`.
+    """
+    if spec is None:
+        spec = DEFAULT_SET
+    if isinstance(spec, str) and spec in NAMED_SETS:
+        params = NAMED_SETS[spec]()
+    else:
+        path = Path(spec)
+        if not path.exists():
+            raise ConfigError(f"parameter file '{path}' does not exist (named sets: {', '.join(NAMED_SETS)})")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"cannot read parameter file '{path}': {exc}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"malformed TOML in '{path}': {exc}") from None
+        params = params_from_dict(data, str(path))
+    for msg in params.warnings():
+        warnings.warn(msg, PhysicsWarning, stacklevel=2)
+    return params
+
+
+def params_to_toml(params: Params) -> str:
+    """Print a Params back as TOML (loadable with ``load_params``); gains at Table III scale."""
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace('"', '\\"') + '"'
+        if isinstance(v, PidGains):
+            return f"[{v.kp * 1000:.12g}, {v.ki * 1000:.12g}, {v.kd * 1000:.12g}]"
+        if isinstance(v, tuple | list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    lines = [f"name = {fmt(params.name)}", ""]
+    for f in fields(params):
+        sub = getattr(params, f.name)
+        if not dataclasses.is_dataclass(sub):
+            continue
+        lines.append(f"[{f.name}]")
+        for g in fields(sub):
+            val = getattr(sub, g.name)
+            if val is None:
+                continue  # None means "not set": omit
+            lines.append(f"{g.name} = {fmt(val)}")
+        lines.append("")
+    return "\n".join(lines)
