@@ -120,9 +120,10 @@ class FrameParser:
     incomplete candidate is dropped - costing one byte, not the frames behind it.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, stats: ParserStats | None = None) -> None:
         self._buf = bytearray()
-        self.stats = ParserStats()
+        self.stats = stats if stats is not None else ParserStats()  # may be shared by several parsers
+        self.last_rx_s = -math.inf  # for idle flushing by the caller
 
     @property
     def pending_bytes(self) -> int:
