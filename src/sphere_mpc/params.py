@@ -73,6 +73,9 @@ class VehicleParams:
     # Rotational damping (rotor inflow asymmetry and cage); small, but scaled by Table IV like the above.
     rot_drag_linear_nm_s: float = 2.0e-3
     rot_drag_quadratic_nm_s2: float = 2.0e-4
+    # Not in the paper. The cage's centre of pressure sits above the centre of mass (battery and FC hang
+    # low); translational drag then acts through this lever arm (body +z) and couples speed into attitude.
+    drag_center_offset_m: float = 0.02
     gravity_m_s2: float = GRAVITY_M_S2
 
     def __post_init__(self) -> None:
@@ -82,6 +85,7 @@ class VehicleParams:
         for name in ("rotor_thrust_min_n", "rotor_inertia_kg_m2", "drag_linear_n_s_m", "drag_quadratic_n_s2_m2",
                      "rot_drag_linear_nm_s", "rot_drag_quadratic_nm_s2"):
             _non_negative(f"vehicle.{name}", getattr(self, name))
+        _finite("vehicle.drag_center_offset_m", self.drag_center_offset_m)
         if self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
             raise ConfigError("vehicle.rotor_thrust_min_n must be below vehicle.rotor_thrust_max_n")
         if len(self.inertia_kg_m2) != 3:
@@ -272,6 +276,9 @@ class PidParams:
     rate_limit_rad_s: float = 4.0  # output limit of the angle loop (about 230 deg/s)
     angle_integral_limit: float = 0.5  # anti-windup clamp on ki * sum(e), rad/s
     rate_integral_limit_nm: float = 0.2  # anti-windup clamp on the rate loop's integral term, N m
+    # Rate-loop output limits (roll, pitch, yaw) N m: half the differential a hover-trimmed pair can give
+    # (roll/pitch: d * F_max / 2 = 0.52 N m; yaw is ~10x weaker per rotor: C_M / C_T * 4 * F_hover / 2).
+    rate_output_limit_nm: tuple[float, float, float] = (0.5, 0.5, 0.05)
     derivative_filter_hz: float = 40.0  # first-order low-pass on the D term (0 disables)
     derivative_on_measurement: bool = True  # no derivative kick on setpoint steps
     # Altitude hold (not in the paper; SI gains): thrust = m g + kp e + ki int(e) - kd z_dot, tilt-compensated.
@@ -287,6 +294,8 @@ class PidParams:
         for name in ("angle_integral_limit", "rate_integral_limit_nm", "derivative_filter_hz", "altitude_kp_n_m",
                      "altitude_ki_n_m_s", "altitude_kd_n_s_m", "altitude_integral_limit_n"):
             _non_negative(f"pid.{name}", getattr(self, name))
+        for lim in self.rate_output_limit_nm:
+            _positive("pid.rate_output_limit_nm", lim)
         for name in ("angle_gains", "rate_gains", "mpc_rate_gains"):
             g = getattr(self, name)
             if len(g) != 3 or not all(isinstance(x, PidGains) for x in g):

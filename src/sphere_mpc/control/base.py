@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,9 +26,11 @@ class CommandMode(enum.IntEnum):
     TORQUES = 1  # setpoint = body torques (N m), straight to the mixer
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """What the flight controller reports to the outer loop (after its 10 ms low-pass)."""
+class Measurement(NamedTuple):
+    """What the flight controller reports to the outer loop (after its 10 ms low-pass).
+
+    Immutable (a NamedTuple: built every outer cycle, so it must be cheap).
+    """
 
     t_s: float
     euler_rad: np.ndarray  # (3,) roll, pitch, yaw
@@ -39,21 +41,23 @@ class Measurement:
 
     def problem(self, max_angle_rad: float = math.pi, max_rate_rad_s: float = 50.0) -> str | None:
         """Why this measurement must not be used (non-finite or out of range), or None if it is fine."""
-        vals = (*self.euler_rad, *self.rates_rad_s, self.z_m, self.vz_m_s, self.voltage_v)
-        if not all(math.isfinite(float(v)) for v in vals):
+        # plain floats: this runs every outer cycle and numpy's per-call overhead would dominate
+        e0, e1, e2 = self.euler_rad.tolist()
+        p, q, r = self.rates_rad_s.tolist()
+        s = e0 + e1 + e2 + p + q + r + self.z_m + self.vz_m_s + self.voltage_v
+        if not math.isfinite(s):
             return "non-finite sensor value"
-        if np.any(np.abs(self.euler_rad[:2]) > max_angle_rad):
+        if abs(e0) > max_angle_rad or abs(e1) > max_angle_rad:
             return "attitude out of range"
-        if np.any(np.abs(self.rates_rad_s) > max_rate_rad_s):
+        if abs(p) > max_rate_rad_s or abs(q) > max_rate_rad_s or abs(r) > max_rate_rad_s:
             return f"body rate above {max_rate_rad_s} rad/s"
         if not 0.0 < self.voltage_v < 100.0:
             return "battery voltage out of range"
         return None
 
 
-@dataclass(frozen=True)
-class Command:
-    """Setpoint for the flight controller."""
+class Command(NamedTuple):
+    """Setpoint for the flight controller (immutable; ``cmd._replace(thrust_n=...)`` for a copy)."""
 
     mode: CommandMode
     setpoint: np.ndarray  # (3,) desired body rates rad/s (RATES) or torques N m (TORQUES)

@@ -1,0 +1,251 @@
+"""The ``sphere-mpc`` command.
+
+Every error a user can cause (bad flag, bad file, bad value) ends as one line on stderr and exit
+status 2; warnings (e.g. an inertia that violates the triangle inequality) are one line each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+
+from . import __version__
+from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the default prints the whole usage block first)."""
+
+    def error(self, message: str):  # noqa: D102
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _json_safe(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if hasattr(obj, "item"):  # numpy scalar
+        return _json_safe(obj.item())
+    return obj
+
+
+def print_json(obj) -> None:
+    print(json.dumps(_json_safe(obj), allow_nan=False, sort_keys=False))
+
+
+def _add_params_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", default=None, metavar="NAME|FILE",
+                   help="parameter set: 'paper-corrected' (default), 'paper-table2', or a TOML file")
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool = True) -> None:
+    from .control import CONTROLLERS
+    from .sim import AXES, KINDS
+
+    if with_controller:
+        p.add_argument("--controller", default="pid", choices=CONTROLLERS, help="outer controller")
+    p.add_argument("--scenario", default="step", choices=KINDS)
+    p.add_argument("--axis", default="roll", choices=AXES)
+    p.add_argument("--angle-deg", type=float, default=30.0, help="step size / tracking amplitude (deg)")
+    p.add_argument("--duration-s", type=float, default=5.0)
+    p.add_argument("--latency-ms", type=float, default=0.0, help="command latency to the flight controller")
+    p.add_argument("--loss", type=float, default=0.0, help="command packet loss probability in [0, 1)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def add_switch_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-delay-comp", action="store_true", help="MPC: no input-delay compensation")
+    p.add_argument("--no-suppression", action="store_true", help="MPC: no disturbance suppression (Alg. 2)")
+    p.add_argument("--no-voltage-comp", action="store_true", help="flight controller: no eq. 12 compensation")
+    p.add_argument("--relinearize", action="store_true", help="MPC: re-linearise every cycle (Alg. 2 line 5)")
+
+
+def switches_from_args(args: argparse.Namespace, params) -> dict:
+    """Ablation switches: a flag overrides the params file; absent flags keep the params' values."""
+    m = params.mpc
+    return {
+        "delay_compensation": False if args.no_delay_comp else m.delay_compensation,
+        "suppression": False if args.no_suppression else m.suppression,
+        "voltage_compensation": False if args.no_voltage_comp else m.voltage_compensation,
+        "relinearize": True if args.relinearize else m.relinearize,
+    }
+
+
+def load_params_cli(spec):
+    from .params import load_params
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PhysicsWarning)
+        params = load_params(spec)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return params
+
+
+def scenario_from_args(args: argparse.Namespace):
+    from .sim import Scenario
+
+    return Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
+                    latency_s=args.latency_ms / 1000.0, loss=args.loss, seed=args.seed)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .control import make_controller
+    from .sim import simulate
+
+    params = load_params_cli(args.params)
+    scenario = scenario_from_args(args)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        _ensure_dir(out)
+    switches = switches_from_args(args, params)
+    controller = make_controller(args.controller, params, **switches)
+    result = simulate(params, controller, scenario)
+    metrics = result.metrics()
+    metrics["switches"] = switches
+    if out is not None:
+        from .experiments.plots import plot_runs
+
+        stem = f"{args.controller}_{scenario.kind}_{scenario.axis}_seed{scenario.seed}"
+        metrics["csv"] = str(result.write_csv(out / f"{stem}.csv"))
+        metrics["plot"] = str(plot_runs([result], out / f"{stem}.png"))
+        (out / f"{stem}.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")
+    if args.json:
+        print_json(metrics)
+    else:
+        _print_summary(metrics)
+    return 0
+
+
+def _print_summary(m: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{m['controller']} / {m['scenario']} {m['axis']} (seed {m['seed']}, params {m['params']})")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    for k, v in m.items():
+        if k in ("controller", "scenario", "axis", "seed", "params", "switches"):
+            continue
+        t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    Console(stderr=False).print(t)
+
+
+def _ensure_dir(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"output folder '{path}' is not writable: {exc.strerror or exc}") from None
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from .params import params_to_toml
+
+    params = load_params_cli(args.params)
+    sys.stdout.write(params_to_toml(params))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """30 deg roll step with every controller that exists; plot and JSON to --out."""
+    from .control import CONTROLLERS, make_controller
+    from .experiments.plots import plot_runs
+    from .sim import Scenario, simulate
+
+    params = load_params_cli(args.params)
+    out = Path(args.out)
+    _ensure_dir(out)
+    sc = Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0)
+    results = []
+    for name in CONTROLLERS:
+        try:
+            ctrl = make_controller(name, params)
+        except ImportError:
+            continue
+        results.append(simulate(params, ctrl, sc))
+    plot = plot_runs(results, out / "step30_roll.png")
+    summary = {r.controller_name: _json_safe(r.metrics()) for r in results}
+    (out / "step30_roll.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for r in results:
+        m = r.metrics()
+        print(f"{r.controller_name:8s} rmse {m['rmse_deg']:.2f} deg, overshoot {m['overshoot_deg']:.2f} deg, "
+              f"settling {m['settling_time_s']} s, final error {m['final_error_deg']:.3f} deg")
+    print(f"plot: {plot}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="sphere-mpc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"sphere-mpc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="one closed-loop simulation; metrics as a table or JSON")
+    add_scenario_arguments(p)
+    add_switch_arguments(p)
+    _add_params_argument(p)
+    p.add_argument("--out", default=None, help="write the time series (CSV), a plot (PNG) and metrics here")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("params", help="print a parameter set as TOML (loadable with --params)")
+    _add_params_argument(p)
+    p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser("demo", help="30 deg roll step with every controller; plot to --out")
+    _add_params_argument(p)
+    p.add_argument("--out", default="out/demo")
+    p.set_defaults(func=cmd_demo)
+
+    _add_optional(sub, "bench", "sphere_mpc.bench", "add_arguments", "main",
+                  "MPC step and simulator speed benchmark (ratios against references)")
+    _add_optional(sub, "reproduce", "sphere_mpc.experiments.cli", "add_reproduce_arguments", "run_reproduce",
+                  "the paper's whole simulation study as a report")
+    _add_optional(sub, "sitl", "sphere_mpc.link.cli", "add_sitl_arguments", "run_sitl",
+                  "software-in-the-loop flight controller (real time, MAVLink 2)")
+    _add_optional(sub, "fly", "sphere_mpc.link.cli", "add_fly_arguments", "run_fly",
+                  "ground station: fly the outer controller over a live link")
+    return parser
+
+
+def _add_optional(sub, name: str, module: str, add_fn: str, run_fn: str, help_text: str) -> None:
+    """Subcommands whose modules live in their own packages (bench, reproduce, link)."""
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+        add, run = getattr(mod, add_fn), getattr(mod, run_fn)
+    except (ImportError, AttributeError):
+        return
+    p = sub.add_parser(name, help=help_text)
+    add(p)
+    p.set_defaults(func=lambda a, _run=run: _run(a))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except (ConfigError, LinkError, SphereMpcError) as exc:
+        print(f"sphere-mpc {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"sphere-mpc {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

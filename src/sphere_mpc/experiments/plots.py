@@ -1,0 +1,58 @@
+"""Figures drawn from saved runs (simulation code never plots; this module only reads results)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Save atomically (temporary file, then rename) and close the figure."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_runs(results: Sequence, path: str | Path, title: str | None = None) -> Path:
+    """Reference and angle, body rate, rotor speeds (and altitude) of one or more SimResults."""
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    ax_name = results[0].scenario.axis
+    ai = results[0].scenario.axis_index
+    axes[0].plot(results[0].t_s, np.degrees(results[0].reference[:, 1 + ai]), "k--", lw=1.2, label="reference")
+    for r in results:
+        lbl = r.controller_name
+        axes[0].plot(r.t_s, np.degrees(r.euler_rad[:, ai]), lw=1.3, label=lbl)
+        axes[1].plot(r.t_s, np.degrees(r.rates_rad_s[:, ai]), lw=1.1, label=lbl)
+        axes[3].plot(r.t_s, r.z_m, lw=1.1, label=lbl)
+    last = results[-1]
+    for i in range(4):
+        axes[2].plot(last.t_s, last.rotor_speed_rad_s[:, i], lw=1.0, label=f"w{i + 1} ({last.controller_name})")
+    axes[0].set_ylabel(f"{ax_name} angle [deg]")
+    axes[1].set_ylabel(f"{ax_name} body rate [deg/s]")
+    axes[2].set_ylabel("rotor speed [rad/s]")
+    axes[3].set_ylabel("altitude z [m]")
+    axes[3].set_xlabel("time [s]")
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    sc = results[0].scenario
+    fig.suptitle(title or f"{sc.kind} {sc.axis} {sc.angle_deg:g} deg, latency {sc.latency_s * 1e3:g} ms, "
+                 f"loss {sc.loss:g}, seed {sc.seed}, params {results[0].params_name}")
+    return save_figure(fig, path)

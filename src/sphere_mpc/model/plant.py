@@ -1,0 +1,367 @@
+"""The truth model: 6-DOF rigid body, four rotors with motor lag, ESC (eq. 12), battery, drag.
+
+Compiled with numba because Monte Carlo studies run hundreds of 1 kHz simulations; the kernels work on
+flat float64 arrays (the packed parameter vector ``P`` and the state ``x``) so one call does a whole
+RK4 step without allocations.
+
+State ``x`` (shape (19,)), SI units, world frame z up, body frame x forward / y left / z up::
+
+    0:3   position (world, m)          3:6   velocity (world, m/s)
+    6:10  quaternion body->world [w, x, y, z] (scalar first, unit norm)
+    10:13 body rates [p, q, r] (rad/s) 13:17 rotor speeds w1..w4 (rad/s, >= 0)
+    17    battery state of charge (0..1)
+    18    battery RC polarisation voltage (V)
+
+Inputs held over a step: ESC duty per rotor (per mille, eq. 12), external force (world, N), external
+torque (body, N m), wind velocity (world, m/s).
+
+Physics (paper eq. 1-7 with the DESIGN.md readings):
+    m v' = R [0, 0, sum C_T w_i^2] - m g e_z + F_drag + F_ext
+    J w' = -w x (J w + h) + tau_rotors + tau_react + tau_drag + tau_ext,   h = J_r sum s_i w_i e_z
+    q'   = q (x) [0, w] / 2
+    w_i' = (w_ss(eta_i, V) - w_i) / tau_m,  w_ss from eq. 12 inverted: (eta - a0 - a_V V) / a_w
+with s_i the spin sign of rotor i about body +z (rotors 1, 3 clockwise: -1), tau_react = -J_r sum s_i w_i' e_z
+the reaction of spinning the rotors up, and drag linear + quadratic in the air-relative velocity acting
+at the centre of pressure ``drag_center_offset_m`` above the centre of mass.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..params import Params
+
+# ---- packed parameter vector indices -------------------------------------------------------------
+P_MASS, P_ARM, P_CT, P_CM, P_FMIN, P_FMAX, P_JX, P_JY, P_JZ, P_JR, P_TAU_M = range(11)
+P_DRAG_LIN, P_DRAG_QUAD, P_ROT_LIN, P_ROT_QUAD, P_COP, P_G = range(11, 17)
+P_WMIN, P_WMAX = 17, 18
+P_ESC_A0, P_ESC_AW, P_ESC_AV, P_DUTY_MIN, P_DUTY_MAX = range(19, 24)
+P_BAT_CAP_AH, P_BAT_R0, P_BAT_R1, P_BAT_C1, P_BAT_EFF, P_BAT_IDEAL, P_BAT_V_IDEAL, P_BAT_CELLS = range(24, 32)
+P_OCV_N = 32
+P_OCV0 = 33  # then n soc breakpoints, then n per-cell voltages
+N_STATE = 19
+X_POS, X_VEL, X_QUAT, X_RATE, X_ROTOR, X_SOC, X_VRC = 0, 3, 6, 10, 13, 17, 18
+SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
+
+
+def pack_params(params: Params, *, mass_scale: float = 1.0, drag_scale: float = 1.0) -> np.ndarray:
+    """Flatten the plant's parameters into the vector the kernels read.
+
+    ``mass_scale`` and ``drag_scale`` perturb the plant only (Table IV: the controllers keep the nominal
+    model). Inertia scales with mass (same geometry).
+    """
+    v, b, e = params.vehicle, params.battery, params.esc
+    n = len(b.ocv_soc)
+    p = np.zeros(P_OCV0 + 2 * n)
+    p[P_MASS] = v.mass_kg * mass_scale
+    p[P_ARM] = v.arm_length_m
+    p[P_CT] = v.thrust_coeff_n_s2
+    p[P_CM] = v.drag_torque_coeff_nm_s2
+    p[P_FMIN] = v.rotor_thrust_min_n
+    p[P_FMAX] = v.rotor_thrust_max_n
+    p[P_JX], p[P_JY], p[P_JZ] = (j * mass_scale for j in v.inertia_kg_m2)
+    p[P_JR] = v.rotor_inertia_kg_m2
+    p[P_TAU_M] = v.motor_time_constant_s
+    p[P_DRAG_LIN] = v.drag_linear_n_s_m * drag_scale
+    p[P_DRAG_QUAD] = v.drag_quadratic_n_s2_m2 * drag_scale
+    p[P_ROT_LIN] = v.rot_drag_linear_nm_s * drag_scale
+    p[P_ROT_QUAD] = v.rot_drag_quadratic_nm_s2 * drag_scale
+    p[P_COP] = v.drag_center_offset_m
+    p[P_G] = v.gravity_m_s2
+    p[P_WMIN] = v.rotor_speed_min_rad_s
+    p[P_WMAX] = v.rotor_speed_max_rad_s
+    p[P_ESC_A0] = e.intercept
+    p[P_ESC_AW] = e.coeff_rotor_speed
+    p[P_ESC_AV] = e.coeff_voltage
+    p[P_DUTY_MIN] = e.duty_min
+    p[P_DUTY_MAX] = e.duty_max
+    p[P_BAT_CAP_AH] = b.capacity_ah
+    p[P_BAT_R0] = b.r0_ohm
+    p[P_BAT_R1] = b.r1_ohm
+    p[P_BAT_C1] = b.c1_farad
+    p[P_BAT_EFF] = b.efficiency
+    p[P_BAT_IDEAL] = 1.0 if b.ideal else 0.0
+    p[P_BAT_V_IDEAL] = b.open_circuit_v(b.soc_initial)
+    p[P_BAT_CELLS] = b.cells
+    p[P_OCV_N] = n
+    p[P_OCV0:P_OCV0 + n] = b.ocv_soc
+    p[P_OCV0 + n:P_OCV0 + 2 * n] = b.ocv_cell_v
+    return p
+
+
+def initial_state(params: Params, z_m: float = 1.0, hover: bool = True) -> np.ndarray:
+    """Level at altitude ``z_m``, at rest, rotors at hover speed (or stopped), battery at soc_initial."""
+    x = np.zeros(N_STATE)
+    x[2] = z_m
+    x[X_QUAT] = 1.0
+    if hover:
+        x[X_ROTOR:X_ROTOR + 4] = params.vehicle.hover_rotor_speed_rad_s
+    x[X_SOC] = params.battery.soc_initial
+    return x
+
+
+@numba.njit(cache=True)
+def open_circuit_voltage(P, soc):
+    """Pack open-circuit voltage at ``soc`` (piecewise linear in the per-cell table)."""
+    n = int(P[P_OCV_N])
+    s = min(max(soc, P[P_OCV0]), P[P_OCV0 + n - 1])
+    for i in range(n - 1):
+        s0 = P[P_OCV0 + i]
+        s1 = P[P_OCV0 + i + 1]
+        if s <= s1:
+            v0 = P[P_OCV0 + n + i]
+            v1 = P[P_OCV0 + n + i + 1]
+            return P[P_BAT_CELLS] * (v0 + (v1 - v0) * (s - s0) / (s1 - s0))
+    return P[P_BAT_CELLS] * P[P_OCV0 + 2 * n - 1]
+
+
+@numba.njit(cache=True)
+def battery_terminal(P, x):
+    """(terminal voltage V, current A) of the battery feeding the rotors in state ``x``.
+
+    Shaft power sum C_M w^3 over efficiency is drawn from E = OCV - v_rc through R0:
+    V^2 - E V + R0 P_el = 0 (the larger root; at the maximum-power point V = E / 2).
+    """
+    cm = P[P_CM]
+    p_shaft = 0.0
+    for i in range(4):
+        w = x[X_ROTOR + i]
+        p_shaft += cm * w * w * w
+    p_el = p_shaft / P[P_BAT_EFF]
+    if P[P_BAT_IDEAL] > 0.5:
+        v = P[P_BAT_V_IDEAL]
+        return v, p_el / v
+    e = open_circuit_voltage(P, x[X_SOC]) - x[X_VRC]
+    disc = e * e - 4.0 * P[P_BAT_R0] * p_el
+    v = 0.5 * (e + math.sqrt(disc)) if disc > 0.0 else 0.5 * e
+    if v < 1e-3:
+        v = 1e-3
+    return v, p_el / v
+
+
+@numba.njit(cache=True)
+def rotor_speed_from_duty(P, duty, voltage_v):
+    """Eq. 12 inverted: steady rotor speed (rad/s) for ESC ``duty`` at battery ``voltage_v``, clamped."""
+    w = (duty - P[P_ESC_A0] - P[P_ESC_AV] * voltage_v) / P[P_ESC_AW]
+    return min(max(w, P[P_WMIN]), P[P_WMAX])
+
+
+@numba.njit(cache=True)
+def duty_from_rotor_speed(P, w_rad_s, voltage_v):
+    """Eq. 12: ESC duty (per mille) for rotor speed ``w_rad_s`` at ``voltage_v``, clamped to the ESC range."""
+    d = P[P_ESC_A0] + P[P_ESC_AW] * w_rad_s + P[P_ESC_AV] * voltage_v
+    return min(max(d, P[P_DUTY_MIN]), P[P_DUTY_MAX])
+
+
+@numba.njit(cache=True)
+def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
+    """Write dx/dt of state ``x`` into ``dx``. All arrays float64; see the module docstring."""
+    v_bat, i_bat = battery_terminal(P, x)
+    derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx)
+
+
+@numba.njit(cache=True, fastmath=True)
+def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
+    """:func:`derivative` with the battery's terminal voltage and current given (held over a step)."""
+    m = P[P_MASS]
+    ct = P[P_CT]
+    cm = P[P_CM]
+    d = P[P_ARM]
+    jx, jy, jz, jr = P[P_JX], P[P_JY], P[P_JZ], P[P_JR]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    p, q, r = x[10], x[11], x[12]
+
+    # rotors: motor lag toward the speed the ESC duty gives at the present terminal voltage
+    inv_tau = 1.0 / P[P_TAU_M]
+    f1 = f2 = f3 = f4 = 0.0
+    h = 0.0  # rotor angular momentum about body z / J_r
+    hdot = 0.0
+    yaw_drag = 0.0
+    for i in range(4):
+        w = x[X_ROTOR + i]
+        wdot = (rotor_speed_from_duty(P, duty[i], v_bat) - w) * inv_tau
+        dx[X_ROTOR + i] = wdot
+        s = -1.0 if (i == 0 or i == 2) else 1.0
+        h += s * w
+        hdot += s * wdot
+        yaw_drag += -s * cm * w * w
+        f = ct * w * w
+        if i == 0:
+            f1 = f
+        elif i == 1:
+            f2 = f
+        elif i == 2:
+            f3 = f
+        else:
+            f4 = f
+    thrust = f1 + f2 + f3 + f4
+
+    # rotation matrix body -> world
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+
+    # translational drag on the air-relative velocity (world frame)
+    vax = x[3] - wind[0]
+    vay = x[4] - wind[1]
+    vaz = x[5] - wind[2]
+    speed = math.sqrt(vax * vax + vay * vay + vaz * vaz)
+    k = P[P_DRAG_LIN] + P[P_DRAG_QUAD] * speed
+    fdx, fdy, fdz = -k * vax, -k * vay, -k * vaz
+
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = (r02 * thrust + fdx + f_ext[0]) / m
+    dx[4] = (r12 * thrust + fdy + f_ext[1]) / m
+    dx[5] = (r22 * thrust + fdz + f_ext[2]) / m - P[P_G]
+
+    # drag force in body frame, acting at the centre of pressure (0, 0, cop): torque = r x F
+    fbx = r00 * fdx + r10 * fdy + r20 * fdz
+    fby = r01 * fdx + r11 * fdy + r21 * fdz
+    cop = P[P_COP]
+    tdx = -cop * fby
+    tdy = cop * fbx
+
+    # body torques: rotors (eq. 4/7), gyroscopic -w x h (eq. 5, physical sign), spin-up reaction, drag
+    hz = jr * h
+    rl, rq = P[P_ROT_LIN], P[P_ROT_QUAD]
+    tx = d * (f3 - f1) - q * hz + tdx - (rl + rq * abs(p)) * p + tau_ext[0]
+    ty = d * (f4 - f2) + p * hz + tdy - (rl + rq * abs(q)) * q + tau_ext[1]
+    tz = yaw_drag - jr * hdot - (rl + rq * abs(r)) * r + tau_ext[2]
+    dx[10] = (tx - (q * jz * r - r * jy * q)) / jx
+    dx[11] = (ty - (r * jx * p - p * jz * r)) / jy
+    dx[12] = (tz - (p * jy * q - q * jx * p)) / jz
+
+    # quaternion kinematics q' = q (x) [0, w] / 2
+    dx[6] = 0.5 * (-qx * p - qy * q - qz * r)
+    dx[7] = 0.5 * (qw * p + qy * r - qz * q)
+    dx[8] = 0.5 * (qw * q - qx * r + qz * p)
+    dx[9] = 0.5 * (qw * r + qx * q - qy * p)
+
+    # battery: coulomb counting and one RC polarisation pair
+    if P[P_BAT_IDEAL] > 0.5:
+        dx[X_SOC] = 0.0
+        dx[X_VRC] = 0.0
+    else:
+        dx[X_SOC] = -i_bat / (3600.0 * P[P_BAT_CAP_AH])
+        dx[X_VRC] = i_bat / P[P_BAT_C1] - x[X_VRC] / (P[P_BAT_R1] * P[P_BAT_C1]) if P[P_BAT_R1] > 0 else 0.0
+
+
+@numba.njit(cache=True, fastmath=True)
+def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
+    """Advance ``x`` in place by one classical RK4 step of ``dt`` seconds; ``work`` is (5, 19) scratch.
+
+    Inputs are held over the step (zero-order hold, as the ESC does), and so is the battery's terminal
+    voltage and current (evaluated at the step's start: the pack's voltage moves by microvolts per
+    millisecond, and it saves three table look-ups per step). The quaternion is renormalised and rotor
+    speeds kept inside their limits afterwards (both only undo round-off of the integrator).
+    """
+    n = x.shape[0]
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    v_bat, i_bat = battery_terminal(P, x)
+    derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, k1)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k2)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k2[i]
+    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k3)
+    for i in range(n):
+        xt[i] = x[i] + dt * k3[i]
+    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k4)
+    for i in range(n):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+    for i in range(4):
+        x[X_ROTOR + i] = min(max(x[X_ROTOR + i], P[P_WMIN]), P[P_WMAX])
+
+
+@numba.njit(cache=True)
+def quat_to_euler(qw, qx, qy, qz):
+    """ZYX Euler angles (roll, pitch, yaw) in rad of the body->world quaternion [w, x, y, z]."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    s = 2.0 * (qw * qy - qz * qx)
+    s = min(max(s, -1.0), 1.0)
+    pitch = math.asin(s)
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+def euler_from_state(x: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) rad of one state vector or of an (N, 19) array of states."""
+    x = np.asarray(x)
+    qw, qx, qy, qz = (x[..., 6 + i] for i in range(4))
+    roll = np.arctan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+    pitch = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1, 1))
+    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def rotation_matrix(q: np.ndarray) -> np.ndarray:
+    """Body->world rotation matrix (3x3) of the unit quaternion [w, x, y, z]."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] of ZYX Euler angles (rad)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+class Plant:
+    """Convenience wrapper for tests and scripts: ``Plant(params).step(x, duty, dt)``.
+
+    The simulator calls the kernels directly; this class only keeps scratch arrays.
+    """
+
+    def __init__(self, params: Params, *, mass_scale: float = 1.0, drag_scale: float = 1.0) -> None:
+        self.params = params
+        self.P = pack_params(params, mass_scale=mass_scale, drag_scale=drag_scale)
+        self._work = np.zeros((5, N_STATE))
+        self._zero3 = np.zeros(3)
+
+    def derivative(self, x, duty, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        dx = np.zeros(N_STATE)
+        z = self._zero3
+        derivative(self.P, np.asarray(x, float), np.asarray(duty, float), z if f_ext is None else f_ext,
+                   z if tau_ext is None else tau_ext, z if wind is None else wind, dx)
+        return dx
+
+    def step(self, x, duty, dt_s, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        """One RK4 step of ``dt_s``; returns the new state (the input is not modified)."""
+        x = np.array(x, dtype=float)
+        z = self._zero3
+        rk4_step(self.P, x, np.asarray(duty, float), z if f_ext is None else np.asarray(f_ext, float),
+                 z if tau_ext is None else np.asarray(tau_ext, float),
+                 z if wind is None else np.asarray(wind, float), dt_s, self._work)
+        return x
+
+    def duty_for_rotor_speeds(self, w_rad_s, voltage_v) -> np.ndarray:
+        return np.array([duty_from_rotor_speed(self.P, float(w), float(voltage_v)) for w in w_rad_s])
+
+    def terminal_voltage(self, x) -> float:
+        return battery_terminal(self.P, np.asarray(x, float))[0]

@@ -1,0 +1,332 @@
+"""Compiled right half of the loop (paper Fig. 3): link delivery, IMU + 10 ms filter, 200 Hz rate PID,
+mixer, ESC duty with voltage compensation (eq. 12), plant, disturbances, logging; on integer base ticks.
+
+The base clock runs at the least common multiple of all rates (2 kHz for 1000/400/200/100 Hz), so every
+loop fires on an exact tick and nothing drifts. Order inside base tick k (time t_k = k / base_hz):
+
+1. commands whose arrival time is <= t_k become the flight controller's setpoint (hold-last otherwise);
+2. IMU tick: sample the plant at t_k (linear interpolation inside the current plant step when the IMU tick
+   falls between plant ticks, e.g. 400 Hz against 1 kHz), add seeded noise and bias, low-pass (tau 10 ms,
+   exact discretisation alpha = 1 - exp(-Ts / tau));
+3. inner tick: rate PID on the filtered gyro -> torques -> inverse mixer -> rotor thrust limits ->
+   rotor speeds -> ESC duty (eq. 12, measured or calibration voltage);
+4. log row on inner ticks (true state and flight-controller signals);
+5. plant tick: one RK4 step t_k -> t_k + 1/plant_hz with the duty held, disturbances applied.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..model.plant import (
+    N_STATE,
+    P_ARM,
+    P_CM,
+    P_CT,
+    P_FMAX,
+    P_FMIN,
+    battery_terminal,
+    duty_from_rotor_speed,
+    quat_to_euler,
+    rk4_step,
+)
+
+# ---- flight-controller parameter vector F ----------------------------------------------------------
+F_GAINS = 0  # 9: kp, ki, kd for roll, pitch, yaw
+F_TORQUE_LIM = 9  # 3
+F_ILIM = 12
+F_DALPHA = 13
+F_DMEAS = 14
+F_VCOMP = 15
+F_VCAL = 16
+F_SALPHA = 17
+F_NOISE_STD = 18  # 9: gyro x3, attitude x3, z, vz, voltage
+F_NOISE_ON = 27
+F_DT_PLANT = 28
+F_BASE_HZ = 29
+F_PLANT_DIV = 30
+F_IMU_DIV = 31
+F_INNER_DIV = 32
+F_LOG_DIV = 33
+F_LEN = 40
+
+# ---- flight-controller state vector S --------------------------------------------------------------
+S_I = 0  # 3 integrators (N m)
+S_PREV = 3  # 3 previous measured rate (or error)
+S_D = 6  # 3 filtered derivative terms
+S_TORQUE = 9  # 3 last torque command
+S_DUTY = 12  # 4 ESC duty
+S_MEAS = 16  # 9 filtered: roll, pitch, yaw, p, q, r, z, vz, voltage
+S_SETPOINT = 25  # 5: mode, s0, s1, s2, thrust
+S_N_CMDS = 30  # commands delivered so far
+S_T_LAST_CMD = 31  # arrival time of the last delivered command
+S_PID_INIT = 32
+S_BIAS = 33  # 3 gyro bias (rad/s)
+S_LEN = 40
+
+# ---- counters C (int64) ------------------------------------------------------------------------------
+C_LOG_N, C_NOISE_I, C_WIND_I, C_Q_HEAD, C_Q_TAIL, C_IMU_TICKS, C_PLANT_TICKS, C_INNER_TICKS = range(8)
+C_LEN = 8
+
+# ---- command queue rows Q: [arrival_t, mode, s0, s1, s2, thrust] ------------------------------------
+Q_LEN = 6
+# ---- disturbance events E: [kind, t0, t1, a, b, c, done] --------------------------------------------
+EV_RATE_JUMP, EV_TORQUE, EV_FORCE = 0, 1, 2
+E_LEN = 7
+# ---- log columns ------------------------------------------------------------------------------------
+LOG_COLUMNS = (
+    "t_s", "roll_rad", "pitch_rad", "yaw_rad", "p_rad_s", "q_rad_s", "r_rad_s", "z_m", "vz_m_s",
+    "w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s", "voltage_v", "soc",
+    "meas_roll_rad", "meas_pitch_rad", "meas_yaw_rad", "meas_p_rad_s", "meas_q_rad_s", "meas_r_rad_s",
+    "meas_z_m", "meas_vz_m_s", "meas_voltage_v",
+    "sp_mode", "sp0", "sp1", "sp2", "sp_thrust_n", "tau_x_nm", "tau_y_nm", "tau_z_nm",
+    "duty1", "duty2", "duty3", "duty4", "x_m", "y_m",
+)
+LOG_LEN = len(LOG_COLUMNS)
+
+
+@numba.njit(cache=True)
+def _battery_voltage(P, x):
+    return battery_terminal(P, x)[0]
+
+
+@numba.njit(cache=True)
+def measure_true(P, x, out):
+    """The 9 measured channels of the state, noise-free: roll, pitch, yaw, p, q, r, z, vz, voltage."""
+    roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
+    out[0] = roll
+    out[1] = pitch
+    out[2] = yaw
+    out[3] = x[10]
+    out[4] = x[11]
+    out[5] = x[12]
+    out[6] = x[2]
+    out[7] = x[5]
+    out[8] = _battery_voltage(P, x)
+
+
+@numba.njit(cache=True)
+def init_filter(P, x, S):  # noqa: D401
+    """Flight controller booted and converged: filtered measurements equal the true state."""
+    tmp = np.empty(9)
+    measure_true(P, x, tmp)
+    for i in range(9):
+        S[S_MEAS + i] = tmp[i]
+
+
+@numba.njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@numba.njit(cache=True, fastmath=True)
+def imu_sample(P, F, S, x_now, x_prev, frac, noise_row, raw, tmp, xi):
+    """One IMU tick: sample the plant (interpolated at ``frac`` of the current plant step), add noise, filter.
+
+    ``raw`` (9), ``tmp`` (9) and ``xi`` (19) are scratch arrays (no allocation on the hot path)."""
+    if frac > 0.0:
+        for i in range(N_STATE):
+            xi[i] = x_prev[i] + frac * (x_now[i] - x_prev[i])
+        qn = math.sqrt(xi[6] ** 2 + xi[7] ** 2 + xi[8] ** 2 + xi[9] ** 2)
+        for i in range(6, 10):
+            xi[i] /= qn
+        measure_true(P, xi, tmp)
+    else:
+        measure_true(P, x_now, tmp)
+    noise_on = F[F_NOISE_ON] > 0.5
+    for i in range(9):
+        v = tmp[i]
+        if noise_on:
+            v += F[F_NOISE_STD + i] * noise_row[i]
+            if 3 <= i < 6:
+                v += S[S_BIAS + i - 3]
+        raw[i] = v
+    a = F[F_SALPHA]
+    for i in range(9):
+        if i < 3:  # angles: filter the wrapped difference so yaw does not jump at +-pi
+            S[S_MEAS + i] = _wrap(S[S_MEAS + i] + a * _wrap(raw[i] - S[S_MEAS + i]))
+        else:
+            S[S_MEAS + i] += a * (raw[i] - S[S_MEAS + i])
+
+
+@numba.njit(cache=True, fastmath=True)
+def inner_loop(P, F, S, tau, f):
+    """200 Hz flight controller: rate PID (or torque passthrough) -> mixer -> limits -> ESC duty.
+
+    ``tau`` (3) and ``f`` (4) are scratch arrays."""
+    mode = S[S_SETPOINT]
+    if mode < 0.5:  # RATES
+        first = S[S_PID_INIT] < 0.5
+        for i in range(3):
+            kp = F[F_GAINS + 3 * i]
+            ki = F[F_GAINS + 3 * i + 1]
+            kd = F[F_GAINS + 3 * i + 2]
+            y = S[S_MEAS + 3 + i]
+            e = S[S_SETPOINT + 1 + i] - y
+            if F[F_DMEAS] > 0.5:
+                sig = -y
+            else:
+                sig = e
+            if first:
+                S[S_PREV + i] = sig
+            d_raw = kd * (sig - S[S_PREV + i])
+            S[S_PREV + i] = sig
+            S[S_D + i] += F[F_DALPHA] * (d_raw - S[S_D + i])
+            lim = F[F_TORQUE_LIM + i]
+            u = kp * e + S[S_I + i] + S[S_D + i]
+            # anti-windup: integrate only when the output is not saturated in the error's direction
+            if not ((u >= lim and e > 0.0) or (u <= -lim and e < 0.0)):
+                S[S_I + i] += ki * e
+                ilim = F[F_ILIM]
+                S[S_I + i] = min(max(S[S_I + i], -ilim), ilim)
+            u = kp * e + S[S_I + i] + S[S_D + i]
+            tau[i] = min(max(u, -lim), lim)
+        S[S_PID_INIT] = 1.0
+    else:  # TORQUES: straight to the mixer
+        for i in range(3):
+            tau[i] = S[S_SETPOINT + 1 + i]
+    thrust = S[S_SETPOINT + 4]
+    for i in range(3):
+        S[S_TORQUE + i] = tau[i]
+    # inverse mixer (see model.mixer): F1..F4 from thrust and torques
+    d = P[P_ARM]
+    k = P[P_CM] / P[P_CT]
+    a = thrust / 4.0
+    yz = tau[2] / (4.0 * k)
+    f[0] = a - tau[0] / (2.0 * d) + yz
+    f[1] = a - tau[1] / (2.0 * d) - yz
+    f[2] = a + tau[0] / (2.0 * d) + yz
+    f[3] = a + tau[1] / (2.0 * d) - yz
+    v_used = S[S_MEAS + 8] if F[F_VCOMP] > 0.5 else F[F_VCAL]
+    for i in range(4):
+        fi = min(max(f[i], P[P_FMIN]), P[P_FMAX])
+        w = math.sqrt(fi / P[P_CT])
+        S[S_DUTY + i] = duty_from_rotor_speed(P, w, v_used)
+
+
+@numba.njit(cache=True, fastmath=True)
+def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
+    """Run base ticks k0 <= k < k1. Mutates x, x_prev, S, C, queue (head), events (done flags), log.
+
+    ``noise`` is (n, 9) standard normals consumed one row per IMU tick from C[C_NOISE_I]; ``wind`` is
+    (m, 3) world wind (m/s) consumed one row per plant tick from C[C_WIND_I] (both wrap around).
+    Returns the number of commands delivered in this call.
+    """
+    base_hz = F[F_BASE_HZ]
+    plant_div = int(F[F_PLANT_DIV])
+    imu_div = int(F[F_IMU_DIV])
+    inner_div = int(F[F_INNER_DIV])
+    log_div = int(F[F_LOG_DIV])
+    dt = F[F_DT_PLANT]
+    raw = np.empty(9)
+    tmp = np.empty(9)
+    xi = np.empty(N_STATE)
+    tau = np.empty(3)
+    fr = np.empty(4)
+    work = np.empty((5, N_STATE))
+    f_ext = np.zeros(3)
+    tau_ext = np.zeros(3)
+    wnd = np.zeros(3)
+    qn = queue.shape[0]
+    delivered = 0
+    for k in range(k0, k1):
+        t = k / base_hz
+        # 1. link delivery (latest arrived command wins; hold-last otherwise)
+        while C[C_Q_HEAD] < C[C_Q_TAIL]:
+            row = C[C_Q_HEAD] % qn
+            if queue[row, 0] <= t + 1e-12:
+                for j in range(5):
+                    S[S_SETPOINT + j] = queue[row, 1 + j]
+                S[S_N_CMDS] += 1.0
+                S[S_T_LAST_CMD] = queue[row, 0]
+                C[C_Q_HEAD] += 1
+                delivered += 1
+            else:
+                break
+        # 2. IMU
+        if k % imu_div == 0:
+            rem = k % plant_div
+            frac = rem / plant_div
+            nrow = C[C_NOISE_I] % noise.shape[0]
+            imu_sample(P, F, S, x, x_prev, frac, noise[nrow], raw, tmp, xi)
+            C[C_NOISE_I] += 1
+            C[C_IMU_TICKS] += 1
+        # 3. inner loop
+        if k % inner_div == 0:
+            inner_loop(P, F, S, tau, fr)
+            C[C_INNER_TICKS] += 1
+        # 4. log (the state is at t_k on plant ticks; log ticks are plant ticks by construction)
+        if k % log_div == 0 and C[C_LOG_N] < log.shape[0]:
+            n = C[C_LOG_N]
+            roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
+            log[n, 0] = t
+            log[n, 1] = roll
+            log[n, 2] = pitch
+            log[n, 3] = yaw
+            log[n, 4] = x[10]
+            log[n, 5] = x[11]
+            log[n, 6] = x[12]
+            log[n, 7] = x[2]
+            log[n, 8] = x[5]
+            for j in range(4):
+                log[n, 9 + j] = x[13 + j]
+            log[n, 13] = _battery_voltage(P, x)
+            log[n, 14] = x[17]
+            for j in range(9):
+                log[n, 15 + j] = S[S_MEAS + j]
+            for j in range(5):
+                log[n, 24 + j] = S[S_SETPOINT + j]
+            for j in range(3):
+                log[n, 29 + j] = S[S_TORQUE + j]
+            for j in range(4):
+                log[n, 32 + j] = S[S_DUTY + j]
+            log[n, 36] = x[0]
+            log[n, 37] = x[1]
+            C[C_LOG_N] += 1
+        # 5. plant
+        if k % plant_div == 0:
+            for j in range(3):
+                f_ext[j] = 0.0
+                tau_ext[j] = 0.0
+            for e in range(events.shape[0]):
+                kind = int(events[e, 0])
+                if kind == EV_TORQUE and events[e, 1] <= t + 1e-12 and t < events[e, 2] - 1e-12:
+                    for j in range(3):
+                        tau_ext[j] += events[e, 3 + j]
+                elif kind == EV_FORCE and events[e, 1] <= t + 1e-12 and t < events[e, 2] - 1e-12:
+                    for j in range(3):
+                        f_ext[j] += events[e, 3 + j]
+            wrow = C[C_WIND_I] % wind.shape[0]
+            for j in range(3):
+                wnd[j] = wind[wrow, j]
+            for j in range(N_STATE):
+                x_prev[j] = x[j]
+            duty = S[S_DUTY:S_DUTY + 4]
+            rk4_step(P, x, duty, f_ext, tau_ext, wnd, dt, work)
+            C[C_WIND_I] += 1
+            C[C_PLANT_TICKS] += 1
+            t_end = t + dt
+            for e in range(events.shape[0]):  # collisions: instantaneous body-rate jumps
+                if int(events[e, 0]) == EV_RATE_JUMP and events[e, 6] < 0.5 and events[e, 1] <= t_end + 1e-12:
+                    for j in range(3):
+                        x[10 + j] += events[e, 3 + j]
+                    events[e, 6] = 1.0
+    return delivered
+
+
+_WARM = False
+
+
+def warmup() -> None:
+    """Load (or compile) the kernels once per process, so run timings do not include the JIT."""
+    global _WARM
+    if _WARM:
+        return
+    from ..params import Params
+    from .vehicle import VehicleSim
+
+    VehicleSim(Params(), duration_hint_s=0.01).advance_ticks(2 * 20)
+    _WARM = True

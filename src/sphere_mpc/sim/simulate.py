@@ -1,0 +1,206 @@
+"""Closed-loop simulation: an outer controller (any :class:`~sphere_mpc.control.base.Controller`) over
+the simulated link around :class:`~sphere_mpc.sim.vehicle.VehicleSim`, on integer base ticks."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..control.base import Command, CommandMode, Controller
+from ..params import Params
+from . import kernel as K
+from .link import LinkChannel
+from .scenarios import Scenario
+from .vehicle import VehicleSim
+
+
+@dataclass
+class SimResult:
+    """Time series of one run (inner-loop rate rows) plus what the run counted.
+
+    ``log`` has columns :data:`sphere_mpc.sim.kernel.LOG_COLUMNS` (true state, filtered measurements,
+    flight-controller setpoint, torques, duty); ``reference`` is (n, 4) [z, roll, pitch, yaw] at the
+    same times.
+    """
+
+    scenario: Scenario
+    params_name: str
+    controller_name: str
+    log: np.ndarray
+    reference: np.ndarray
+    wall_time_s: float
+    stop_reason: str = "completed"
+    link_sent: int = 0
+    link_dropped: int = 0
+    commands_delivered: int = 0
+    unsafe_commands: int = 0
+    controller_stats: dict = field(default_factory=dict)
+    counters: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.log[:, K.LOG_COLUMNS.index(name)]
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.column("t_s")
+
+    @property
+    def euler_rad(self) -> np.ndarray:
+        return self.log[:, 1:4]
+
+    @property
+    def rates_rad_s(self) -> np.ndarray:
+        return self.log[:, 4:7]
+
+    @property
+    def rotor_speed_rad_s(self) -> np.ndarray:
+        return self.log[:, 9:13]
+
+    @property
+    def z_m(self) -> np.ndarray:
+        return self.column("z_m")
+
+    @property
+    def voltage_v(self) -> np.ndarray:
+        return self.column("voltage_v")
+
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.scenario.duration_s)
+
+    def metrics(self) -> dict:
+        """Tracking metrics of the commanded axis plus run figures (see ``experiments.metrics``)."""
+        from ..experiments.metrics import compute_metrics
+
+        ax = self.scenario.axis_index
+        times, vals = self.scenario.step_schedule()
+        m = compute_metrics(self.t_s, self.reference[:, 1 + ax], self.euler_rad[:, ax],
+                            step_times_s=times, wrap=self.scenario.axis == "yaw")
+        m.update({
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "realtime_factor": self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf,
+            "seed": self.scenario.seed,
+            "controller": self.controller_name,
+            "params": self.params_name,
+            "scenario": self.scenario.kind,
+            "axis": self.scenario.axis,
+            "latency_ms": self.scenario.latency_s * 1000.0,
+            "loss": self.scenario.loss,
+            "stop_reason": self.stop_reason,
+            "link_sent": self.link_sent,
+            "link_dropped": self.link_dropped,
+            "unsafe_commands": self.unsafe_commands,
+            "altitude_rmse_m": float(np.sqrt(np.mean((self.z_m - self.reference[:, 0]) ** 2))),
+            "min_voltage_v": float(np.min(self.voltage_v)),
+        })
+        m.update(self.controller_stats)
+        return m
+
+    def write_csv(self, path: str | Path) -> Path:
+        """Write the time series (log columns plus the reference) atomically."""
+        path = Path(path)
+        header = list(K.LOG_COLUMNS) + ["ref_z_m", "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad"]
+        data = np.hstack([self.log, self.reference])
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(header)
+                for row in data:
+                    w.writerow([f"{v:.9g}" for v in row])
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+def _solve_time_stats(times_s: list[float]) -> dict:
+    if not times_s:
+        return {}
+    us = np.asarray(times_s) * 1e6
+    return {"solve_time_us_median": float(np.median(us)), "solve_time_us_p99": float(np.percentile(us, 99)),
+            "solve_time_us_max": float(np.max(us)), "solves": int(us.size)}
+
+
+def safe_command(params: Params, cmd: Command) -> tuple[Command, bool]:
+    """Never send NaN or out-of-limit commands: replace a non-finite one by hover, clip the thrust.
+
+    Returns (command to send, whether it had to be replaced).
+    """
+    v = params.vehicle
+    s0, s1, s2 = cmd.setpoint.tolist()
+    if not math.isfinite(s0 + s1 + s2 + cmd.thrust_n):
+        return Command(CommandMode.RATES, np.zeros(3), v.hover_thrust_n), True
+    lo, hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
+    if not lo <= cmd.thrust_n <= hi:
+        return cmd._replace(thrust_n=min(max(cmd.thrust_n, lo), hi)), False
+    return cmd, False
+
+
+def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimResult:
+    """Run ``scenario`` with ``controller`` on the simulated vehicle and link; returns a SimResult.
+
+    The outer controller runs at ``timing.outer_rate_hz`` and sees the flight controller's filtered
+    measurement; its command crosses a :class:`LinkChannel` (latency, loss) to the flight controller.
+    Same params, controller and scenario (seed included) -> identical output.
+    """
+    if scenario.battery_soc_initial is not None:
+        params = replace(params, battery=replace(params.battery, soc_initial=scenario.battery_soc_initial))
+    tm = params.timing
+    K.warmup()
+    wall0 = time.perf_counter()
+    seeds = np.random.SeedSequence(scenario.seed).spawn(2)
+    veh = VehicleSim(params, seed=int(seeds[0].generate_state(1)[0]), rate_gains=controller.inner_rate_gains,
+                     voltage_compensation=getattr(controller, "voltage_compensation", True),
+                     mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale, initial_z_m=scenario.z_ref_m,
+                     wind=scenario.wind, disturbances=scenario.all_disturbances(),
+                     log_capacity=int(scenario.duration_s * tm.inner_rate_hz) + 8,
+                     duration_hint_s=scenario.duration_s)
+    link = LinkChannel(scenario.latency_s, scenario.loss, np.random.default_rng(seeds[1]))
+    controller.reset()
+    controller.set_input_delay(scenario.latency_s)
+    outer_div = veh.base_hz // tm.outer_rate_hz
+    n_outer = int(round(scenario.duration_s * tm.outer_rate_hz))
+    ref_times, _ = scenario.step_schedule()
+    unsafe = 0
+    stop = "completed"
+    ref_now = scenario.reference_at(0.0)
+    next_switch = 0
+    try:
+        for i in range(n_outer):
+            t = i / tm.outer_rate_hz
+            # the reference only changes at scheduled switches: avoid re-evaluating it every cycle
+            if next_switch < ref_times.size and t + 1e-12 >= ref_times[next_switch]:
+                ref_now = scenario.reference_at(t)
+                while next_switch < ref_times.size and t + 1e-12 >= ref_times[next_switch]:
+                    next_switch += 1
+            cmd = controller.update(t, veh.measurement(), ref_now)
+            cmd, replaced = safe_command(params, cmd)
+            unsafe += replaced
+            arrival = link.send(t)
+            if arrival is not None:
+                veh.push_command(cmd, arrival)
+            veh.advance_ticks(outer_div)
+            if not np.isfinite(veh.x[2]):
+                stop = "non-finite state"
+                break
+    except KeyboardInterrupt:
+        stop = "interrupted"
+    log = veh.log_rows()
+    reference = scenario.reference_at(log[:, 0]) if len(log) else np.zeros((0, 4))
+    stats = controller.stats
+    cstats = {"fallbacks": stats.fallbacks, "rejected_measurements": stats.rejected_measurements}
+    cstats.update(_solve_time_stats(stats.solve_times_s))
+    return SimResult(scenario=scenario, params_name=params.name, controller_name=controller.name, log=log,
+                     reference=reference, wall_time_s=time.perf_counter() - wall0, stop_reason=stop,
+                     link_sent=link.sent, link_dropped=link.dropped, commands_delivered=veh.commands_delivered,
+                     unsafe_commands=unsafe, controller_stats=cstats, counters=veh.counters())
