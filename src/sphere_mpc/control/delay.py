@@ -1,0 +1,133 @@
+"""Input-delay compensation (paper eq. 8-11, Algorithm 1 lines 23-25).
+
+A command sent at time ``t_j`` takes effect at ``t_j + delay`` and stays in effect until the next one takes
+effect. With ``x_bar[k] = x[k + tau]`` (eq. 10) the MPC optimises from the state at the moment the new
+command takes effect; that state is predicted here from the measured state by integrating the model over
+the commands already sent (Algorithm 1 lines 23-25: ``x = A x + B ubar(:, index)``).
+
+The paper assumes the delay is a whole number of steps. Here the prediction runs in continuous time on
+the exact ZOH discretisation of each piece of the piecewise-constant input: a delay of
+``m * period + frac`` splits into one piece of length ``frac`` (the command sent ``m + 1`` periods ago,
+still in effect) and ``m`` whole periods; each piece is ``x <- e^{A_c h} x + Gamma(h) (B_c u + w_c)``.
+This is exact for the linear(ised) model for any delay and any (also irregular) send times: the same
+split as the fractional-delay discretisation :func:`sphere_mpc.model.linear.discretize_with_delay`
+(Gamma0 / Gamma1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..model.linear import zoh
+
+
+class SegmentPropagator:
+    """Exact propagation of ``dx/dt = A_c x + B_c u + w_c`` over pieces of constant input.
+
+    Discretisations are cached by piece length (rounded to 1 ns), so a fixed model pays one ``expm`` per
+    distinct length once.
+    """
+
+    def __init__(self, a_c: np.ndarray, b_c: np.ndarray, w_c: np.ndarray) -> None:
+        self.a_c = np.asarray(a_c, dtype=float)
+        self.b_c = np.asarray(b_c, dtype=float)
+        self.w_c = np.asarray(w_c, dtype=float)
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def discrete(self, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A_h, B_h, c_h)`` of the exact ZOH over ``h_s`` seconds."""
+        key = int(round(h_s * 1e9))
+        d = self._cache.get(key)
+        if d is None:
+            d = zoh(self.a_c, self.b_c, key * 1e-9, self.w_c)
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = d
+        return d
+
+    def step(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
+        """State after ``h_s`` seconds of constant input ``u`` from ``x``, shape (8,)."""
+        if h_s <= 0.0:
+            return x
+        a, b, c = self.discrete(h_s)
+        return a @ x + b @ u + c
+
+
+class InputDelayPredictor:
+    """Buffer of the commands already sent and prediction of the state when a new command takes effect.
+
+    Parameters
+    ----------
+    delay_s : float
+        Input delay (configuration or measured; change it with :meth:`set_delay`).
+    u_default : (4,) array
+        Input assumed in effect before the first buffered command (hover).
+    max_entries : int
+        Buffer length (commands older than needed are dropped anyway).
+    """
+
+    def __init__(self, delay_s: float, u_default: np.ndarray, max_entries: int = 256) -> None:
+        self.u_default = np.asarray(u_default, dtype=float).copy()
+        self._buf: deque[tuple[float, np.ndarray]] = deque(maxlen=max_entries)
+        self.delay_s = 0.0
+        self.set_delay(delay_s)
+
+    def set_delay(self, delay_s: float) -> None:
+        if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and 0.0 <= delay_s <= 5.0):
+            raise ConfigError(f"input delay must be a number in [0, 5] s, got {delay_s!r}")
+        self.delay_s = float(delay_s)
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def record(self, t_sent_s: float, u: np.ndarray) -> None:
+        """Remember the command (wrench, (4,)) sent at ``t_sent_s``; send times must not decrease."""
+        if self._buf and t_sent_s < self._buf[-1][0]:
+            raise ConfigError("command send times must not decrease")
+        self._buf.append((float(t_sent_s), np.asarray(u, dtype=float).copy()))
+
+    def input_at(self, t_s: float) -> np.ndarray:
+        """The input in effect at time ``t_s`` (the latest command with ``t_sent + delay <= t_s``)."""
+        u = self.u_default
+        for ts, uj in self._buf:
+            if ts + self.delay_s <= t_s + 1e-12:
+                u = uj
+            else:
+                break
+        return u
+
+    def segments(self, t_from_s: float, t_to_s: float) -> list[tuple[float, np.ndarray]]:
+        """Pieces ``(duration_s, u)`` of constant input covering ``[t_from_s, t_to_s]``."""
+        out: list[tuple[float, np.ndarray]] = []
+        if t_to_s <= t_from_s:
+            return out
+        u = self.u_default
+        t = t_from_s
+        for ts, uj in self._buf:
+            te = ts + self.delay_s  # when uj takes effect
+            if te <= t_from_s + 1e-12:
+                u = uj
+                continue
+            if te >= t_to_s - 1e-12:
+                break
+            out.append((te - t, u))
+            t, u = te, uj
+        out.append((t_to_s - t, u))
+        return out
+
+    def prune(self, t_now_s: float) -> None:
+        """Drop commands no longer needed (superseded before ``t_now_s - 1 s``)."""
+        horizon = t_now_s - 1.0
+        while len(self._buf) >= 2 and self._buf[1][0] + self.delay_s <= horizon:
+            self._buf.popleft()
+
+    def predict(self, propagator: SegmentPropagator, x: np.ndarray, t_from_s: float, t_to_s: float
+                ) -> np.ndarray:
+        """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent."""
+        for h, u in self.segments(t_from_s, t_to_s):
+            x = propagator.step(x, u, h)
+        return x

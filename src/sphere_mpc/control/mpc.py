@@ -1,0 +1,385 @@
+"""Condensed constrained linear MPC (paper Algorithm 1) solved by DAQP (dense dual active set).
+
+Prediction (Algorithm 1 lines 7-22) over ``N`` steps of ``dt`` with the absolute affine model
+``x[k+1] = A x[k] + B u[k] + Dd d + o`` (``o`` = the model's ``offset``, gravity at hover; ``Dd d`` the
+disturbance term of Algorithm 2)::
+
+    X = [x_1; ...; x_N] = Tbar x_0 + Sbar U + Sdbar d + sbar
+    Tbar = [A; A^2; ...; A^N]        (8N x 8)
+    Sbar[i, j] = A^(i-j) B, i >= j   (8N x 4N, block lower triangular)
+    Sdbar[i]  = sum_{k<i} A^k Dd     (8N x 4: the same disturbance in every step)
+    sbar[i]   = sum_{k<i} A^k o      (8N)
+
+Cost (Algorithm 1 lines 4-6, 26-29; ``Q = C' Wq' Wq C``, ``R = Wr' Wr``, radians, squared as written)::
+
+    J = sum_{k=1}^{N} (x_k - x_ref,k)' Q (x_k - x_ref,k) + sum_{k=0}^{N-1} (u_k - u_r)' R (u_k - u_r)
+
+with ``x_ref,k = C' r_k`` (so ``x' Q x_ref = x' C' W r``: the paper's ``K = -2 (Wq' Wq) C`` term) and
+``u_r`` the input reference (hover thrust m g, zero torques). With ``terminal_cost`` the last stage weight
+``Q`` is replaced by the DARE solution ``P`` of (A, B, Q, R), which makes the unconstrained first move
+the infinite-horizon discrete LQR feedback.
+
+Constraints: per-rotor thrust ``rotor_thrust_min_n <= F_i <= rotor_thrust_max_n`` (DESIGN.md reading of
+Table II). ``u_k = M F_k`` (mixer, eq. 7) is invertible, so the QP is posed in the rotor thrusts
+``F = [F_0; ...; F_{N-1}]`` (4N): the rotor limits become simple bounds, which DAQP handles without
+forming constraint rows. ``u = M F`` is the same QP (a change of variables); the plan is returned as
+wrenches ``u``. Optional angle (|phi|, |theta|) and body-rate (|p|, |q|, |r|) bounds on x_1..x_N are
+soft constraints (DAQP ``sense = 8``: exact when feasible, minimally violated otherwise, so a
+disturbance that pushes the state outside them never makes the QP infeasible).
+
+Fixed model: H is constant; DAQP is set up (Cholesky factor) once and each solve only updates the
+linear term ``f`` (one matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the
+previous active set. Re-linearised model: prediction matrices and H are rebuilt from the given model.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from ..errors import ConfigError
+from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model
+from ..model.mixer import mixer_matrix
+from ..params import Params
+
+#: States the disturbance term acts on (Algorithm 2: z-rate and body rates): z_dot, p, q, r.
+DISTURBANCE_STATES = (4, 5, 6, 7)
+_ANGLE_STATES = (1, 2)
+_RATE_STATES = (5, 6, 7)
+
+#: DAQP exit flags accepted as a solution: 1 optimal, 2 optimal with soft constraints violated.
+_DAQP_OK = (1, 2)
+_DAQP_STATUS = {1: "optimal", 2: "soft-optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+                -4: "iteration-limit", -5: "nonconvex", -6: "overdetermined-initial-set", -7: "time-limit"}
+
+
+def disturbance_matrix() -> np.ndarray:
+    """``E (8x4)``: unit columns on z_dot, p, q, r; Algorithm 2's ``Dd = Dvalue * E``."""
+    e = np.zeros((N_STATES, len(DISTURBANCE_STATES)))
+    for j, i in enumerate(DISTURBANCE_STATES):
+        e[i, j] = 1.0
+    return e
+
+
+@dataclass(frozen=True)
+class PredictionMatrices:
+    """Condensed prediction ``X = Tbar x0 + Sbar U + Sdbar d + sbar`` (see module docstring)."""
+
+    Tbar: np.ndarray  # (8N, 8)
+    Sbar: np.ndarray  # (8N, 4N)
+    Sdbar: np.ndarray  # (8N, 4)
+    sbar: np.ndarray  # (8N,)
+
+
+def prediction_matrices(a: np.ndarray, b: np.ndarray, dd: np.ndarray, offset: np.ndarray,
+                        horizon: int) -> PredictionMatrices:
+    """Build Tbar, Sbar, Sdbar, sbar for ``x+ = A x + B u + Dd d + offset`` over ``horizon`` steps."""
+    n, m = b.shape
+    big_n = horizon
+    powers = np.empty((big_n + 1, n, n))
+    powers[0] = np.eye(n)
+    for k in range(1, big_n + 1):
+        powers[k] = a @ powers[k - 1]
+    psum = np.cumsum(powers[:big_n], axis=0)  # psum[i] = sum_{k<=i} A^k
+    tbar = powers[1:].reshape(big_n * n, n)
+    ab = np.concatenate([powers[:big_n] @ b, np.zeros((1, n, m))], axis=0)  # ab[k] = A^k B, ab[N] = 0
+    idx = np.arange(big_n)[:, None] - np.arange(big_n)[None, :]
+    idx = np.where(idx >= 0, idx, big_n)
+    sbar = ab[idx].transpose(0, 2, 1, 3).reshape(big_n * n, big_n * m)
+    sdbar = (psum @ dd).reshape(big_n * n, dd.shape[1])
+    s_off = (psum @ offset).reshape(big_n * n)
+    return PredictionMatrices(Tbar=tbar, Sbar=sbar, Sdbar=sdbar, sbar=s_off)
+
+
+@dataclass
+class MpcResult:
+    """One MPC solve: the whole plan, the predicted states, status and timing."""
+
+    plan: np.ndarray  # (N, 4) wrenches [thrust N, tau_x, tau_y, tau_z N m]
+    states: np.ndarray  # (N, 8) predicted x_1..x_N
+    status: str
+    ok: bool
+    solve_time_s: float
+    iterations: int | None
+    cost: float | None = None
+
+
+class LinearMPC:
+    """Condensed constrained MPC of Algorithm 1; see the module docstring.
+
+    Parameters
+    ----------
+    params : Params
+        ``params.mpc`` (horizon N, step dt, Wq, Wr, terminal cost, bounds) and ``params.vehicle``
+        (model, mixer, rotor limits).
+    model : DiscreteModel, optional
+        Prediction model for the fixed mode; default the hover model at ``params.mpc.step_s``.
+    horizon, terminal_cost, angle_limit_rad, rate_limit_rad_s : optional
+        Override the ``params.mpc`` values.
+    rotor_constraints : bool
+        Per-rotor thrust limits on (default) or off (unconstrained QP, except soft state bounds).
+    """
+
+    def __init__(self, params: Params, model: DiscreteModel | None = None, *, horizon: int | None = None,
+                 terminal_cost: bool | None = None, angle_limit_rad: float | None = None,
+                 rate_limit_rad_s: float | None = None, rotor_constraints: bool = True) -> None:
+        mp = params.mpc
+        self.params = params
+        self.horizon = int(mp.horizon if horizon is None else horizon)
+        if self.horizon < 1:
+            raise ConfigError(f"mpc horizon must be >= 1, got {self.horizon}")
+        self.terminal_cost = bool(mp.terminal_cost if terminal_cost is None else terminal_cost)
+        self.angle_limit_rad = mp.angle_limit_rad if angle_limit_rad is None else angle_limit_rad
+        self.rate_limit_rad_s = mp.rate_limit_rad_s if rate_limit_rad_s is None else rate_limit_rad_s
+        self.rotor_constraints = rotor_constraints
+        self.model = hover_model(params, mp.step_s) if model is None else model
+        self.step_s = self.model.dt_s
+        v = params.vehicle
+        wq = np.asarray(mp.wq, dtype=float)
+        wr = np.asarray(mp.wr, dtype=float)
+        self.W = np.diag(wq) @ np.diag(wq)  # Wq' Wq (4x4)
+        self.Q = C_OUTPUT.T @ self.W @ C_OUTPUT  # Algorithm 1 line 4
+        self.R = np.diag(wr) @ np.diag(wr)  # line 5
+        self.u_ref = np.array([v.hover_thrust_n, 0.0, 0.0, 0.0])
+        self.M = mixer_matrix(v)
+        self.E = disturbance_matrix()
+        n_u = N_INPUTS * self.horizon
+        self._mb = np.kron(np.eye(self.horizon), self.M)  # U = Mb F
+        lo = v.rotor_thrust_min_n if rotor_constraints else -1e30
+        hi = v.rotor_thrust_max_n if rotor_constraints else 1e30
+        self._f_lo = np.full(n_u, lo)
+        self._f_hi = np.full(n_u, hi)
+        self._state_rows = self._state_bound_rows()
+        self._out_rows = (np.arange(self.horizon)[:, None] * N_STATES + np.arange(N_OUTPUTS)[None, :]).ravel()
+        self._w_stack = np.tile(np.diag(self.W), self.horizon)
+        if self.terminal_cost:
+            self._w_stack[-N_OUTPUTS:] = 0.0  # the last stage is weighted by P instead
+        self._rw_blk = np.kron(np.eye(self.horizon), self.M.T @ self.R @ self.M)
+        self.iter_limit = 1000
+        self._setup_fixed()
+
+    # ----- building blocks -------------------------------------------------------------------------
+    def _state_bound_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Row indices into X (8N) and their limits for the optional soft state bounds."""
+        rows, lims = [], []
+        for k in range(self.horizon):
+            if self.angle_limit_rad is not None:
+                for i in _ANGLE_STATES:
+                    rows.append(k * N_STATES + i)
+                    lims.append(self.angle_limit_rad)
+            if self.rate_limit_rad_s is not None:
+                for i in _RATE_STATES:
+                    rows.append(k * N_STATES + i)
+                    lims.append(self.rate_limit_rad_s)
+        return np.array(rows, dtype=int), np.array(lims, dtype=float)
+
+    def terminal_weight(self, model: DiscreteModel) -> np.ndarray:
+        """DARE solution P (8x8) of (A, B, Q, R)."""
+        return solve_discrete_are(model.A, model.B, self.Q, self.R)
+
+    def prediction(self, model: DiscreteModel | None = None) -> PredictionMatrices:
+        """Tbar, Sbar, Sdbar (for ``Dd = E``, unit disturbance gain) and sbar of ``model`` (u-space)."""
+        model = self.model if model is None else model
+        return prediction_matrices(model.A, model.B, self.E, model.offset, self.horizon)
+
+    def _qp_terms(self, model: DiscreteModel, u_ref: np.ndarray) -> dict[str, np.ndarray]:
+        """Hessian and linear-term matrices in rotor-thrust space for ``model``.
+
+        Stage costs act on the outputs only (``Q = C' W C``), so they are formed from the output rows
+        ``Sy = (I_N kron C) Sbar``; the optional terminal weight P acts on the full x_N.
+        """
+        big_n, n, ny = self.horizon, N_STATES, N_OUTPUTS
+        pm = prediction_matrices(model.A, model.B @ self.M, self.E, model.offset, big_n)
+        s = pm.Sbar  # (8N, 4N) in rotor-thrust space
+        nu = s.shape[1]
+        rows = self._out_rows
+        sy, ty, sdy, scy = s[rows], pm.Tbar[rows], pm.Sdbar[rows], pm.sbar[rows]
+        wt = self._w_stack
+        wsy = wt[:, None] * sy  # Qbar Sbar on the output rows
+        h = sy.T @ wsy + self._rw_blk
+        fx = wsy.T @ ty
+        fd = wsy.T @ sdy
+        fc = wsy.T @ scy
+        fr = -wsy.T  # (4N, 4N): Sbar' Kbar' / 2 (Algorithm 1 line 6 and 29)
+        if self.terminal_cost:
+            p = self.terminal_weight(model)
+            sn, tn = s[-n:], pm.Tbar[-n:]
+            psn = p @ sn
+            h += sn.T @ psn
+            fx += psn.T @ tn
+            fd += psn.T @ pm.Sdbar[-n:]
+            fc += psn.T @ pm.sbar[-n:]
+            fr[:, -ny:] -= psn.T @ C_OUTPUT.T
+        h = h + h.T  # H = 2 (Sbar' Qbar Sbar + Rbar) (line 26), symmetrised
+        ur_stack = np.tile(self.M.T @ self.R @ u_ref, big_n)
+        return {
+            "H": h,
+            "Fx": 2.0 * fx,  # line 27
+            "Fr": 2.0 * fr,  # Sbar' Kbar' rbar (line 29)
+            "Fr_held": 2.0 * fr.reshape(nu, big_n, ny).sum(axis=1),
+            "Fd": 2.0 * fd,  # line 28
+            "f0": 2.0 * fc - 2.0 * ur_stack,
+            "S": s, "T": pm.Tbar, "Sd": pm.Sdbar, "sc": pm.sbar,
+        }
+
+    def reset(self) -> None:
+        """Drop the solvers' warm starts (the fixed model's QP data are kept)."""
+        self._solvers = {}
+
+    def _setup_fixed(self) -> None:
+        t = self._qp_terms(self.model, self.u_ref)
+        self._fixed = t
+        self._g_stack = np.hstack([t["Fx"], t["Fr_held"], t["Fd"], t["f0"][:, None]])
+        self._z = np.zeros(self._g_stack.shape[1])
+        self._solvers: dict[str, daqp.Model] = {}
+
+    # ----- solving ---------------------------------------------------------------------------------
+    def _constraints(self, t: dict[str, np.ndarray], x0: np.ndarray, dist: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        rows, lims = self._state_rows
+        if rows.size == 0:
+            return np.zeros((0, self._f_lo.size)), self._f_hi, self._f_lo, np.zeros(self._f_lo.size, np.int32)
+        a = t["S"][rows]
+        free = (t["T"] @ x0 + t["Sd"] @ dist + t["sc"])[rows]
+        bu = np.concatenate([self._f_hi, lims - free])
+        bl = np.concatenate([self._f_lo, -lims - free])
+        sense = np.concatenate([np.zeros(self._f_lo.size, np.int32), np.full(rows.size, 8, np.int32)])
+        return a, bu, bl, sense
+
+    def _reference_term(self, t: dict[str, np.ndarray], reference: np.ndarray, held: bool) -> np.ndarray:
+        if held:
+            return t["Fr_held"] @ reference
+        return t["Fr"] @ reference.reshape(-1)
+
+    def solve(self, x: np.ndarray, reference: np.ndarray, *, disturbance: np.ndarray | None = None,
+              model: DiscreteModel | None = None, u_ref: np.ndarray | None = None) -> MpcResult:
+        """Solve the QP from state ``x (8,)`` for ``reference`` ((4,) held, or (N, 4): r_1..r_N).
+
+        ``disturbance (4,)``: Algorithm 2's ``Dd d`` per prediction step on [z_dot, p, q, r] (already
+        scaled by Dvalue). ``model``: a re-linearised model (else the fixed one); ``u_ref``: input
+        reference (default hover thrust m g, zero torques). Never raises on solver trouble: ``ok`` is
+        False and ``status`` says why.
+        """
+        t0 = time.perf_counter()
+        x = np.asarray(x, dtype=float)
+        ref = np.asarray(reference, dtype=float)
+        held = ref.shape == (N_OUTPUTS,)
+        if not held and ref.shape != (self.horizon, N_OUTPUTS):
+            raise ConfigError(f"reference must have shape (4,) or ({self.horizon}, 4), got {ref.shape}")
+        dist = np.zeros(len(DISTURBANCE_STATES)) if disturbance is None else np.asarray(disturbance, float)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(dist))):
+            return self._failed("non-finite input", t0)
+        relin = model is not None or (u_ref is not None and not np.array_equal(u_ref, self.u_ref))
+        if relin:
+            t = self._qp_terms(self.model if model is None else model,
+                               self.u_ref if u_ref is None else np.asarray(u_ref, float))
+            f = t["Fx"] @ x + self._reference_term(t, ref, held) + t["Fd"] @ dist + t["f0"]
+        else:
+            t = self._fixed
+            if held:
+                z = self._z
+                z[:8] = x
+                z[8:12] = ref
+                z[12:16] = dist
+                z[16] = 1.0
+                f = self._g_stack @ z
+            else:
+                f = t["Fx"] @ x + self._reference_term(t, ref, False) + t["Fd"] @ dist + t["f0"]
+        a, bu, bl, sense = self._constraints(t, x, dist)
+        try:
+            key = "relin" if relin else "fixed"
+            solver = self._solvers.get(key)
+            if solver is None:
+                solver = daqp.Model()
+                flag, _ = solver.setup(t["H"], f, a, bu, bl, sense)
+                if flag < 0:
+                    return self._failed(f"solver setup failed ({flag})", t0)
+                solver.settings = {"iter_limit": self.iter_limit}
+                self._solvers[key] = solver
+            elif relin:
+                if a.shape[0]:
+                    solver.update(H=t["H"], f=f, A=a, bupper=bu, blower=bl)
+                else:
+                    solver.update(H=t["H"], f=f)
+            elif a.shape[0]:
+                solver.update(f=f, bupper=bu, blower=bl)
+            else:
+                solver.update(f=f)
+            w, fval, flag, info = solver.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
+            self._solvers.pop("relin" if relin else "fixed", None)
+            return self._failed(f"solver exception: {exc}", t0)
+        if flag not in _DAQP_OK or not np.all(np.isfinite(w)):
+            self._solvers.pop("relin" if relin else "fixed", None)  # cold start next time
+            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
+                                iterations=int(info.get("iterations", 0)))
+        w = np.asarray(w)
+        plan = (w.reshape(self.horizon, N_INPUTS)) @ self.M.T
+        states = (t["T"] @ x + t["S"] @ w + t["Sd"] @ dist + t["sc"]).reshape(self.horizon, N_STATES)
+        return MpcResult(plan=plan, states=states, status=_DAQP_STATUS.get(flag, str(flag)), ok=True,
+                         solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
+                         cost=float(fval))
+
+    def _failed(self, why: str, t0: float, iterations: int | None = None) -> MpcResult:
+        nan_plan = np.full((self.horizon, N_INPUTS), np.nan)
+        return MpcResult(plan=nan_plan, states=np.full((self.horizon, N_STATES), np.nan), status=why, ok=False,
+                         solve_time_s=time.perf_counter() - t0, iterations=iterations)
+
+    # ----- reference quantities for tests and the benchmark ---------------------------------------
+    def unconstrained_gain(self) -> tuple[np.ndarray, np.ndarray]:
+        """Closed form of the unconstrained fixed-model QP: ``U* = -H^-1 f = K [x; r; d; 1]``.
+
+        Returns ``(K_first (4 x 17), K_all (4N x 17))`` in wrench space for the held-reference stack
+        ``[x (8); r (4); d (4); 1]``: the floor of any constrained solver (one matrix-vector product).
+        """
+        h = self._fixed["H"]
+        k_w = -np.linalg.solve(h, self._g_stack)
+        k_u = self._mb @ k_w
+        return k_u[:N_INPUTS], k_u
+
+
+def safe_isfinite(*arrays: np.ndarray) -> bool:
+    """True if every array is all finite."""
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def limit_blas_threads(n_threads: int = 1) -> int:
+    """Set the thread count of every OpenBLAS loaded in this process (numpy's and scipy's); returns how many.
+
+    The MPC's matrices are small (<= 160 x 80): multi-threaded OpenBLAS only adds hand-off and spinning
+    cost, which on a 2-core machine made the re-linearised step 10x slower. Process-wide; called by the
+    MPC controllers and the benchmark, equivalent to ``OPENBLAS_NUM_THREADS=1`` set before start-up.
+    """
+    import ctypes
+
+    names = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+             "openblas_set_num_threads")
+    done = 0
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and line.rstrip().endswith(".so")
+                    or ("openblas" in line.lower() and ".so" in line)}
+    except OSError:
+        return 0
+    for path in sorted(libs):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in names:
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn(ctypes.c_int(n_threads))
+                done += 1
+                break
+    return done

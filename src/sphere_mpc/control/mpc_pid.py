@@ -1,0 +1,200 @@
+"""MPC-PID cascade (paper Fig. 3, eq. 13) and the plain ``mpc`` variant, on the Controller contract.
+
+Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
+
+1. reject a bad measurement (``Measurement.problem()``): count, log, hold the previous command;
+2. disturbance detector (Algorithm 2): residual of the measured z-rate / body rates against their
+   prediction from the previous measurement under the commands in effect (:mod:`.disturbance`);
+3. delay compensation (eq. 8-11): predict the state at the moment the new command takes effect
+   (:mod:`.delay`); without it the MPC starts from the measured state;
+4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
+   the measured state (Algorithm 2 line 5) with its affine term;
+5. ``Tm`` (eq. 13, DESIGN.md reading): the MPC's torques become desired body rates as the rates the
+   planned trajectory reaches ``lookahead_steps`` prediction steps ahead (through the model); the thrust
+   passes through, tilt-compensated ``1 / (cos phi cos theta)`` with the fixed level model (the
+   re-linearised model already contains the tilt). Variant ``mpc`` sends the torques themselves
+   (``CommandMode.TORQUES``, no inner rate PID).
+
+Never unsafe: a failed, infeasible or timed-out solve (``mpc.max_solve_time_s``) or a non-finite state uses
+the previous plan shifted to now; once that is used up (or there is none), a safe hover command
+(hover thrust, zero rates / torques). Every fallback is counted in ``stats.fallbacks`` and logged.
+``stats.solve_times_s`` records the wall time of each whole MPC step (steps 2-5).
+
+Supply-voltage compensation (eq. 12) runs on the flight controller; it reads :attr:`voltage_compensation`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..model.linear import N_STATES, linearize
+from ..params import Params
+from .base import Command, CommandMode, ControllerStats, Measurement
+from .delay import InputDelayPredictor, SegmentPropagator
+from .disturbance import DisturbanceDetector
+from .mpc import LinearMPC, MpcResult, limit_blas_threads
+from .pid import tilt_compensate, wrap_angle
+
+VARIANTS = ("mpc-pid", "mpc")
+
+
+class MpcPidController:
+    """The paper's MPC-PID (``variant="mpc-pid"``) or MPC torques to the mixer (``variant="mpc"``).
+
+    Switches default to ``params.mpc`` (None = take the configured value). Implements
+    :class:`~sphere_mpc.control.base.Controller`.
+    """
+
+    def __init__(self, params: Params, variant: str = "mpc-pid", *, delay_compensation: bool | None = None,
+                 suppression: bool | None = None, relinearize: bool | None = None,
+                 voltage_compensation: bool | None = None, terminal_cost: bool | None = None,
+                 label: str | None = None) -> None:
+        if variant not in VARIANTS:
+            raise ConfigError(f"unknown MPC variant '{variant}' (known: {', '.join(VARIANTS)})")
+        mp = params.mpc
+        self.params = params
+        self.variant = variant
+        self.name = label or variant
+        self.delay_compensation = mp.delay_compensation if delay_compensation is None else bool(delay_compensation)
+        self.suppression = mp.suppression if suppression is None else bool(suppression)
+        self.relinearize = mp.relinearize if relinearize is None else bool(relinearize)
+        self.voltage_compensation = (mp.voltage_compensation if voltage_compensation is None
+                                     else bool(voltage_compensation))
+        self.inner_rate_gains = params.pid.mpc_rate_gains if variant == "mpc-pid" else None
+        self.mode = CommandMode.RATES if variant == "mpc-pid" else CommandMode.TORQUES
+        limit_blas_threads(1)
+        self.mpc = LinearMPC(params, terminal_cost=terminal_cost)
+        self.period_s = 1.0 / params.timing.outer_rate_hz
+        self.step_s = self.mpc.step_s
+        self.lookahead = mp.lookahead_steps
+        hm = self.mpc.model
+        self._hover_prop = SegmentPropagator(hm.A_c, hm.B_c, hm.continuous_offset())
+        self.u_hover = self.mpc.u_ref.copy()
+        self.predictor = InputDelayPredictor(0.0, self.u_hover)
+        self.detector = DisturbanceDetector(mp.disturbance_threshold, mp.disturbance_gain, mp.disturbance_decay,
+                                            enabled=self.suppression)
+        v = params.vehicle
+        span = v.rotor_thrust_max_n - v.rotor_thrust_min_n
+        k = v.drag_torque_coeff_nm_s2 / v.thrust_coeff_n_s2
+        self._torque_limit = np.array([v.arm_length_m * span, v.arm_length_m * span, 2.0 * k * span])
+        self.input_delay_s = 0.0
+        self.stats = ControllerStats()
+        self.reset()
+
+    # ----- contract --------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.stats = ControllerStats()
+        self.predictor.reset()
+        self.detector.reset()
+        self.mpc.reset()
+        self._prev_x: np.ndarray | None = None
+        self._prev_t: float | None = None
+        self._plan: MpcResult | None = None
+        self._plan_t: float = 0.0
+        self.last_disturbance = np.zeros(4)
+        self._last = self._hover_command()
+
+    def set_input_delay(self, delay_s: float) -> None:
+        """Command latency to the flight controller (configured or measured), seconds."""
+        if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0):
+            raise ConfigError(f"input delay must be a finite number >= 0, got {delay_s!r}")
+        self.input_delay_s = float(delay_s)
+        self.predictor.set_delay(self.input_delay_s if self.delay_compensation else 0.0)
+
+    def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
+        why = measurement.problem()
+        ref = np.asarray(reference, dtype=float)
+        if why is None and (ref.shape != (4,) or not np.all(np.isfinite(ref))):
+            why = f"reference not a finite [z, roll, pitch, yaw] (shape {ref.shape})"
+        if why is not None:
+            self.stats.rejected_measurements += 1
+            self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
+            return self._last
+        t0 = time.perf_counter()
+        x = np.empty(N_STATES)
+        x[0] = measurement.z_m
+        x[1:4] = measurement.euler_rad
+        x[3] = ref[3] + wrap_angle(x[3] - ref[3])  # yaw next to its reference
+        x[4] = measurement.vz_m_s
+        x[5:8] = measurement.rates_rad_s
+        t_meas = float(measurement.t_s)
+        model = None
+        u_ref = None
+        if self.relinearize:
+            c = max(math.cos(x[1]) * math.cos(x[2]), 0.5)
+            u_ref = np.array([self.u_hover[0] / c, 0.0, 0.0, 0.0])
+            model = linearize(self.params, x, u_ref, self.step_s)  # Algorithm 2 line 5: Matrixinit(x, dt)
+            prop = SegmentPropagator(model.A_c, model.B_c, model.continuous_offset())
+        else:
+            prop = self._hover_prop
+        # Algorithm 2: residual of the one-step prediction on [z_dot, p, q, r]
+        if self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t:
+            xp = self.predictor.predict(prop, self._prev_x, self._prev_t, t_meas)
+            self.detector.update(x[4:8] - xp[4:8])
+        dist = self.detector.prediction_term(self.step_s / self.period_s)
+        self.last_disturbance = dist
+        self._prev_x, self._prev_t = x, t_meas
+        # eq. 8-11: state when the new command takes effect
+        if self.delay_compensation:
+            x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
+        else:
+            x0 = x
+        res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
+        step_time = time.perf_counter() - t0
+        if res.ok and step_time > self.params.mpc.max_solve_time_s:
+            res = MpcResult(plan=res.plan, states=res.states, status=f"time-out ({step_time * 1e6:.0f} us)",
+                            ok=False, solve_time_s=res.solve_time_s, iterations=res.iterations)
+        u0, rates = self._choose(t_s, res)
+        cmd = self._command(u0, rates, x0 if np.all(np.isfinite(x0)) else x)
+        self.predictor.record(t_s, u0)
+        self.predictor.prune(t_s)
+        self.stats.solve_times_s.append(time.perf_counter() - t0)
+        self._last = cmd
+        return cmd
+
+    # ----- helpers ---------------------------------------------------------------------------------
+    def _choose(self, t_s: float, res: MpcResult) -> tuple[np.ndarray, np.ndarray]:
+        """(wrench u0 (4,), desired body rates (3,)) from the solve, the shifted previous plan or hover."""
+        la = self.lookahead
+        if res.ok and np.all(np.isfinite(res.plan)) and np.all(np.isfinite(res.states)):
+            self._plan, self._plan_t = res, t_s
+            return res.plan[0].copy(), res.states[la - 1, 5:8].copy()
+        self.stats.fallbacks += 1
+        if self._plan is not None:
+            k = int(math.floor((t_s - self._plan_t) / self.step_s + 1e-9))
+            n = self._plan.plan.shape[0]
+            if 0 <= k < n:
+                self.stats.log(t_s, f"mpc fallback: {res.status}; previous plan shifted by {k} step(s)")
+                return self._plan.plan[k].copy(), self._plan.states[min(k + la - 1, n - 1), 5:8].copy()
+        self.stats.log(t_s, f"mpc fallback: {res.status}; safe hover")
+        return self.u_hover.copy(), np.zeros(3)
+
+    def _command(self, u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray) -> Command:
+        """Build a finite, in-limit command from the chosen wrench and rates."""
+        if not (np.all(np.isfinite(u0)) and np.all(np.isfinite(rates))):
+            self.stats.log(0.0 if self._prev_t is None else self._prev_t, "non-finite command replaced by hover")
+            u0, rates = self.u_hover.copy(), np.zeros(3)
+        if self.relinearize:
+            v = self.params.vehicle
+            thrust = min(max(float(u0[0]), 4 * v.rotor_thrust_min_n), 4 * v.rotor_thrust_max_n)
+        else:
+            thrust = tilt_compensate(self.params, float(u0[0]), float(x_at[1]), float(x_at[2]))
+        if self.mode == CommandMode.RATES:
+            lim = self.params.pid.rate_limit_rad_s
+            sp = np.clip(rates, -lim, lim)
+        else:
+            sp = np.clip(u0[1:4], -self._torque_limit, self._torque_limit)
+        return Command(self.mode, sp, thrust)
+
+    def _hover_command(self) -> Command:
+        return Command(self.mode, np.zeros(3), float(self.params.vehicle.hover_thrust_n))
+
+    def switches(self) -> dict[str, bool]:
+        """The mechanism switches in effect (for the CLI JSON)."""
+        return {"delay_compensation": self.delay_compensation, "suppression": self.suppression,
+                "relinearize": self.relinearize, "voltage_compensation": self.voltage_compensation,
+                "terminal_cost": self.mpc.terminal_cost}

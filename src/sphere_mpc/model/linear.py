@@ -1,0 +1,219 @@
+"""Reduced nonlinear model (paper eq. 14), its linearisation (eq. 15-18) and exact discretisation.
+
+State ``x = [z, phi, theta, psi, z_dot, p, q, r]`` (m, rad, m/s, rad/s; body rates p, q, r),
+input ``u = [thrust N, tau_x, tau_y, tau_z N m]``, output ``y = C x = [z, phi, theta, psi]``
+(eq. 19 read as ``C = [I4 0]``, DESIGN.md).
+
+Eq. 14 rows 6-8 as printed carry the gyroscopic coupling with the sign flipped against eq. 1 / Euler's
+equation; the model here uses ``J w' = -w x (J w) + tau`` (DESIGN.md), i.e.
+``p' = (tau_x + (J_y - J_z) q r) / J_x`` and cyclic. The model has no drag and no rotor gyroscopic term,
+as eq. 14.
+
+Linearisation convention (``DiscreteModel``): around a point ``(x_lin, u_lin)`` the continuous model is
+``dx/dt ~ f(x_lin, u_lin) + A_c (x - x_lin) + B_c (u - u_lin)``; its exact zero-order-hold discretisation
+over ``dt_s`` is, in deviations ``dx = x - x_lin``, ``du = u - u_lin``::
+
+    dx[k+1] = A dx[k] + B du[k] + c,       c = (int_0^dt e^{A_c s} ds) f(x_lin, u_lin)
+
+so ``c`` is zero at any equilibrium (hover). In absolute coordinates ``x[k+1] = A x[k] + B u[k] + offset``
+with ``offset = x_lin + c - A x_lin - B u_lin`` (at hover this is gravity's effect on z over one step).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..errors import ConfigError
+from ..params import Params, VehicleParams
+
+N_STATES = 8
+N_INPUTS = 4
+N_OUTPUTS = 4
+
+#: Output selector C = [I4 0] (eq. 19 read as selecting z, phi, theta, psi).
+C_OUTPUT = np.hstack([np.eye(N_OUTPUTS), np.zeros((N_OUTPUTS, N_STATES - N_OUTPUTS))])
+
+
+def _vehicle(params: Params | VehicleParams) -> VehicleParams:
+    return params.vehicle if isinstance(params, Params) else params
+
+
+def hover_point(params: Params | VehicleParams, z_m: float = 0.0, yaw_rad: float = 0.0) -> tuple[np.ndarray,
+                                                                                                   np.ndarray]:
+    """Equilibrium ``(x (8,), u (4,))``: level, at rest, thrust m g."""
+    v = _vehicle(params)
+    x = np.zeros(N_STATES)
+    x[0], x[3] = z_m, yaw_rad
+    return x, np.array([v.hover_thrust_n, 0.0, 0.0, 0.0])
+
+
+def dynamics(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Continuous reduced model ``dx/dt = f(x, u)`` (eq. 14 with the physical gyroscopic sign), shape (8,)."""
+    v = _vehicle(params)
+    jx, jy, jz = v.inertia_kg_m2
+    _, phi, th, _, _, p, q, r = x
+    sp, cp = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(th), math.cos(th)
+    tt = st / ct
+    return np.array([
+        x[4],
+        p + q * sp * tt + r * cp * tt,
+        q * cp - r * sp,
+        (q * sp + r * cp) / ct,
+        u[0] / v.mass_kg * ct * cp - v.gravity_m_s2,
+        (u[1] + (jy - jz) * q * r) / jx,
+        (u[2] + (jz - jx) * p * r) / jy,
+        (u[3] + (jx - jy) * p * q) / jz,
+    ])
+
+
+def jacobians(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic Jacobians ``(A_c = df/dx (8x8), B_c = df/du (8x4))`` of :func:`dynamics` (eq. 17-18)."""
+    v = _vehicle(params)
+    jx, jy, jz = v.inertia_kg_m2
+    m = v.mass_kg
+    _, phi, th, _, _, p, q, r = x
+    sp, cp = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(th), math.cos(th)
+    tt = st / ct
+    sec2 = 1.0 / (ct * ct)
+    a = np.zeros((N_STATES, N_STATES))
+    a[0, 4] = 1.0
+    # phi_dot = p + (q sp + r cp) tan(th)
+    a[1, 1] = (q * cp - r * sp) * tt
+    a[1, 2] = (q * sp + r * cp) * sec2
+    a[1, 5] = 1.0
+    a[1, 6] = sp * tt
+    a[1, 7] = cp * tt
+    # theta_dot = q cp - r sp
+    a[2, 1] = -q * sp - r * cp
+    a[2, 6] = cp
+    a[2, 7] = -sp
+    # psi_dot = (q sp + r cp) / ct
+    a[3, 1] = (q * cp - r * sp) / ct
+    a[3, 2] = (q * sp + r * cp) * st * sec2
+    a[3, 6] = sp / ct
+    a[3, 7] = cp / ct
+    # z_ddot = u0/m ct cp - g
+    a[4, 1] = -u[0] / m * ct * sp
+    a[4, 2] = -u[0] / m * st * cp
+    # Euler's equations
+    a[5, 6] = (jy - jz) * r / jx
+    a[5, 7] = (jy - jz) * q / jx
+    a[6, 5] = (jz - jx) * r / jy
+    a[6, 7] = (jz - jx) * p / jy
+    a[7, 5] = (jx - jy) * q / jz
+    a[7, 6] = (jx - jy) * p / jz
+    b = np.zeros((N_STATES, N_INPUTS))
+    b[4, 0] = ct * cp / m
+    b[5, 1] = 1.0 / jx
+    b[6, 2] = 1.0 / jy
+    b[7, 3] = 1.0 / jz
+    return a, b
+
+
+def zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float, w_c: np.ndarray | None = None
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact zero-order hold of ``dx/dt = A_c x + B_c u + w_c`` over ``dt_s`` (one augmented expm).
+
+    Returns ``(A = e^{A_c dt} (n x n), B = Gamma B_c (n x m), c = Gamma w_c (n,))`` with
+    ``Gamma = int_0^dt e^{A_c s} ds``; ``c`` is zeros when ``w_c`` is None.
+    """
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise ConfigError(f"discretisation step must be a finite number >= 0, got {dt_s!r}")
+    n, m = b_c.shape
+    aug = np.zeros((n + m + 1, n + m + 1))
+    aug[:n, :n] = a_c
+    aug[:n, n:n + m] = b_c
+    if w_c is not None:
+        aug[:n, n + m] = w_c
+    e = expm(aug * dt_s)
+    return e[:n, :n], e[:n, n:n + m], e[:n, n + m].copy()
+
+
+@dataclass(frozen=True)
+class DiscreteModel:
+    """Exact ZOH discretisation of the model linearised at ``(x_lin, u_lin)``; see the module docstring.
+
+    Attributes: ``A (8x8)``, ``B (8x4)``, ``C (4x8)``, ``c (8,)`` (deviation-form affine term, zero at an
+    equilibrium), ``dt_s``, ``x_lin (8,)``, ``u_lin (4,)``, and the continuous ``A_c``, ``B_c``, ``f_lin``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    c: np.ndarray
+    dt_s: float
+    x_lin: np.ndarray
+    u_lin: np.ndarray
+    A_c: np.ndarray
+    B_c: np.ndarray
+    f_lin: np.ndarray
+
+    @property
+    def offset(self) -> np.ndarray:
+        """Absolute-coordinate affine term: ``x[k+1] = A x[k] + B u[k] + offset``, shape (8,)."""
+        return self.x_lin + self.c - self.A @ self.x_lin - self.B @ self.u_lin
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One discrete step in absolute coordinates, shape (8,)."""
+        return self.A @ x + self.B @ u + self.offset
+
+    def continuous_offset(self) -> np.ndarray:
+        """``w_c`` of the absolute continuous affine model ``dx/dt = A_c x + B_c u + w_c``, shape (8,)."""
+        return self.f_lin - self.A_c @ self.x_lin - self.B_c @ self.u_lin
+
+
+def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s: float) -> DiscreteModel:
+    """Linearise eq. 14 at ``(x (8,), u (4,))`` and discretise it exactly (ZOH) over ``dt_s`` seconds."""
+    x = np.asarray(x, dtype=float).reshape(N_STATES)
+    u = np.asarray(u, dtype=float).reshape(N_INPUTS)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+        raise ConfigError("linearize: non-finite state or input")
+    if abs(math.cos(x[2])) < 1e-6:
+        raise ConfigError("linearize: pitch at +-90 deg (Euler singularity)")
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise ConfigError(f"linearize: dt_s must be > 0, got {dt_s!r}")
+    a_c, b_c = jacobians(params, x, u)
+    f0 = dynamics(params, x, u)
+    a, b, c = zoh(a_c, b_c, dt_s, f0)
+    return DiscreteModel(A=a, B=b, C=C_OUTPUT.copy(), c=c, dt_s=float(dt_s), x_lin=x.copy(), u_lin=u.copy(),
+                         A_c=a_c, B_c=b_c, f_lin=f0)
+
+
+def hover_model(params: Params | VehicleParams, dt_s: float) -> DiscreteModel:
+    """The fixed hover model (level, at rest, thrust m g): ``c`` is zero."""
+    x, u = hover_point(params)
+    return linearize(params, x, u, dt_s)
+
+
+def discretize_with_delay(a_c: np.ndarray, b_c: np.ndarray, h_s: float, delay_s: float
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """ZOH of ``dx/dt = A_c x + B_c u(t - delay)`` with sample period ``h_s`` and a fractional delay.
+
+    With ``delay = (d - 1) h + tau'``, ``0 < tau' <= h`` (Astrom & Wittenmark, Computer-Controlled Systems,
+    sec. 2.3)::
+
+        x[k+1] = Phi x[k] + Gamma0 u[k-d+1] + Gamma1 u[k-d]
+        Gamma0 = int_0^{h-tau'} e^{A_c s} ds B_c,   Gamma1 = e^{A_c (h-tau')} int_0^{tau'} e^{A_c s} ds B_c
+
+    For ``delay = 0``: ``d = 0`` and ``Gamma1 = 0`` (plain ZOH, ``Gamma0 = B``). Returns
+    ``(Phi, Gamma0, Gamma1, d)``.
+    """
+    if not (math.isfinite(h_s) and h_s > 0):
+        raise ConfigError(f"sample period must be > 0, got {h_s!r}")
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise ConfigError(f"delay must be a finite number >= 0, got {delay_s!r}")
+    if delay_s == 0.0:
+        phi, b, _ = zoh(a_c, b_c, h_s)
+        return phi, b, np.zeros_like(b), 0
+    d = int(math.ceil(delay_s / h_s - 1e-12))
+    tau_p = delay_s - (d - 1) * h_s
+    phi, _, _ = zoh(a_c, b_c, h_s)
+    a_rem, g0, _ = zoh(a_c, b_c, h_s - tau_p)
+    _, g_tau, _ = zoh(a_c, b_c, tau_p)
+    return phi, g0, a_rem @ g_tau, d
