@@ -223,11 +223,11 @@ def all_figures(report: Report) -> list[Figure]:
 def write_report(report: Report, out: Path) -> dict[str, Path]:
     """Write every file of the report under ``out`` (atomically); returns the main paths."""
     out = Path(out)
-    names: set[str] = set()
-    for item in [*all_tables(report), *all_figures(report)]:
-        if item.name in names:
-            raise ValueError(f"duplicate report item name {item.name!r}")
-        names.add(item.name)
+    for kind, items in (("table", all_tables(report)), ("figure", all_figures(report))):
+        names = [i.name for i in items]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"duplicate {kind} name(s): {', '.join(sorted(dup))}")
     for f in all_figures(report):
         atomic_write_bytes(out / "figures" / f"{f.name}.png", f.png)
     for t in all_tables(report):

@@ -1,0 +1,149 @@
+"""``sphere-mpc reproduce``: arguments and entry point (wired into ``sphere_mpc.cli`` by the main CLI).
+
+Exit status: 0 done; 2 bad input (``--trials 0``, an unwritable output folder, a malformed parameter file,
+an unreachable scheduler), one line on stderr and nothing touched; 1 a trial failed (finished trials stay
+stored; rerun to resume); 130 interrupted (finished trials stay stored; rerun to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from ..errors import ConfigError, SphereMpcError
+
+PROG = "sphere-mpc reproduce"
+
+
+def add_reproduce_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out", required=True, type=Path, help="output folder (report, figures, tables, trials)"
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer trials and shorter flights, the same studies (about 1-2 minutes)",
+    )
+    parser.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        help="seeded trials per Table IV row and controller and per ARPI controller "
+        "(default 20 and 50; --quick 4 and 10)",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run the trials on this Dask distributed scheduler instead",
+    )
+    parser.add_argument(
+        "--params",
+        default=None,
+        metavar="NAME|FILE",
+        help="parameter set (paper-corrected, paper-table2) or TOML file (default paper-corrected)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _fail(msg: str, status: int = 2) -> int:
+    print(f"{PROG}: error: {msg}", file=sys.stderr)
+    return status
+
+
+def check_output_dir(out: Path) -> None:
+    """Create ``out`` if needed and prove it is writable (raises ConfigError with one line otherwise)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create output folder '{out}': {exc.strerror or exc}") from None
+    if not out.is_dir():
+        raise ConfigError(f"output path '{out}' is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(f"output folder '{out}' is not writable: {exc.strerror or exc}") from None
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    from ..params import load_params
+    from .runner import SchedulerError, TrialError, make_executor
+    from .studies import make_config
+
+    trials = getattr(args, "trials", None)
+    workers = getattr(args, "workers", None)
+    if trials is not None and trials < 1:
+        return _fail(f"--trials must be >= 1, got {trials}")
+    if workers is not None and workers < 1:
+        return _fail(f"--workers must be >= 1, got {workers}")
+    if workers is not None and args.scheduler:
+        return _fail("give either --workers or --scheduler, not both")
+    out = Path(args.out)
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            load_params(args.params)  # validate before touching anything
+        check_output_dir(out)
+        executor = make_executor(workers, args.scheduler)
+    except (ConfigError, SchedulerError) as exc:
+        return _fail(str(exc))
+    cfg = make_config(bool(args.quick), trials)
+    command = {
+        "out": str(out),
+        "quick": bool(args.quick),
+        "trials": trials,
+        "workers": workers,
+        "scheduler": args.scheduler,
+        "params": args.params,
+    }
+    from .pipeline import run_pipeline
+
+    try:
+        with executor:
+            outcome = run_pipeline(
+                out,
+                cfg,
+                args.params,
+                executor,
+                progress=not getattr(args, "no_progress", False),
+                command=command,
+            )
+    except KeyboardInterrupt:
+        return _fail(f"interrupted; finished trials are stored under {out / 'trials'}: rerun to resume", 130)
+    except TrialError as exc:
+        return _fail(f"{exc} (finished trials are stored; rerun to resume)", 1)
+    except SphereMpcError as exc:
+        return _fail(str(exc), 1)
+    except OSError as exc:
+        return _fail(f"cannot write the report under '{out}': {exc}", 2)
+    s = outcome.stats
+    print(
+        f"report: {outcome.out / 'report.html'} ({outcome.wall_s:.1f} s; {s.computed} trials computed, "
+        f"{s.loaded} loaded)"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry (``python -m sphere_mpc.experiments.cli``); the package CLI wires the same."""
+    parser = argparse.ArgumentParser(prog=PROG, description="Reproduce the paper's simulation study.")
+    add_reproduce_arguments(parser)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse already printed one usage line and the error
+        return int(exc.code or 0)
+    return run_reproduce(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
