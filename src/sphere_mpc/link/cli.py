@@ -1,0 +1,236 @@
+"""``sphere-mpc sitl`` and ``sphere-mpc fly``: argument definitions and entry points (exit status 0/1/2).
+
+Exit status: 0 done; 1 the flight could not start (vehicle silent or refusing our packets) or the port
+closed mid-flight; 2 bad input (one line on stderr: missing serial device, port in use, unreadable key
+file, a non-loopback address without ``--allow-remote``, bad values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ..errors import ConfigError, LinkError, SphereMpcError
+from .budget import DEFAULT_BAUD, Rates, budget_warning
+
+
+def _eprint(prog: str, msg: str) -> None:
+    print(f"{prog}: {msg}", file=sys.stderr, flush=True)
+
+
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM (kill, closed terminal) ends the loops like Ctrl-C: cleanly, logs flushed, report printed."""
+    if threading.current_thread() is threading.main_thread():
+        def handler(signum, frame):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGTERM, handler)
+
+
+def _finite_number(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"'{text}' is not finite")
+    return v
+
+
+# ---- sitl ---------------------------------------------------------------------------------------------
+def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--udp", metavar="HOST:PORT", help="listen on UDP (default host 127.0.0.1)")
+    where.add_argument("--serial", metavar="DEVICE", help="serial device, e.g. /dev/ttyUSB0")
+    parser.add_argument("--baud", type=int, default=None, help=f"serial baud rate (default {DEFAULT_BAUD})")
+    parser.add_argument("--latency-ms", type=_finite_number, default=0.0,
+                        help="inject this one-way latency on both directions (ms)")
+    parser.add_argument("--loss", type=_finite_number, default=0.0,
+                        help="inject this probability of losing each frame, both directions")
+    parser.add_argument("--seed", type=int, default=0, help="seed of sensor noise and injected loss")
+    parser.add_argument("--key", metavar="FILE", help="32-byte MAVLink 2 signing key: reject unsigned packets")
+    parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
+    parser.add_argument("--failsafe-timeout-s", type=_finite_number, default=0.5,
+                        help="no valid command for this long -> level and hold (default 0.5 s)")
+    parser.add_argument("--failsafe-descent-m-s", type=_finite_number, default=0.0,
+                        help="descend at this rate in failsafe (default 0: hold altitude)")
+    parser.add_argument("--duration-s", type=_finite_number, default=None,
+                        help="stop after this long (default: run until Ctrl-C / SIGTERM)")
+    parser.add_argument("--log", metavar="DIR", help="write sitl-timeseries.csv and sitl-events.csv here")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON on exit")
+    parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")
+
+
+def build_sitl(args: argparse.Namespace):
+    """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
+    from ..params import load_params
+    from .security import load_key
+    from .sitl import SitlConfig, SitlFlightController
+    from .transport import SerialTransport, UdpTransport, parse_host_port
+
+    if args.latency_ms < 0 or args.latency_ms > 10_000:
+        raise ConfigError(f"--latency-ms must be in [0, 10000], got {args.latency_ms:g}")
+    if not 0.0 <= args.loss < 1.0:
+        raise ConfigError(f"--loss must be in [0, 1), got {args.loss:g}")
+    if args.failsafe_timeout_s <= 0:
+        raise ConfigError("--failsafe-timeout-s must be > 0")
+    if args.failsafe_descent_m_s < 0:
+        raise ConfigError("--failsafe-descent-m-s must be >= 0")
+    if args.udp is not None and args.baud is not None:
+        raise ConfigError("--baud applies to --serial only")
+    if args.seed < 0:
+        raise ConfigError("--seed must be >= 0")
+    params = load_params(args.params)
+    key = load_key(args.key) if args.key else None
+    cfg = SitlConfig(params=params, key=key, latency_s=args.latency_ms / 1000.0, loss_probability=args.loss,
+                     seed=args.seed, failsafe_timeout_s=args.failsafe_timeout_s,
+                     failsafe_descent_m_s=args.failsafe_descent_m_s,
+                     log_dir=Path(args.log) if args.log else None)
+    if args.udp is not None:
+        host, port = parse_host_port(args.udp, "--udp")
+        transport = UdpTransport((host, port), allow_remote=args.allow_remote)
+        where = "udp {}:{}".format(*transport.local_address)
+    else:
+        baud = args.baud if args.baud is not None else DEFAULT_BAUD
+        transport = SerialTransport(args.serial, baud)
+        where = f"serial {args.serial} at {baud} baud"
+    try:
+        sitl = SitlFlightController(cfg, transport)
+    except BaseException:
+        transport.close()
+        raise
+    return sitl, f"{where}, signing {'on' if key else 'off'}"
+
+
+def run_sitl(args: argparse.Namespace) -> int:
+    prog = "sphere-mpc sitl"
+    try:
+        sitl, where = build_sitl(args)
+    except SphereMpcError as exc:
+        _eprint(prog, f"error: {exc}")
+        return 2
+    _sigterm_as_interrupt()
+    _eprint(prog, f"flight controller on {where}; hovering at {sitl.cfg.initial_z_m:g} m (Ctrl-C to stop)")
+    rc = 0
+    try:
+        sitl.run(duration_s=args.duration_s)
+    except LinkError as exc:  # the serial port vanished
+        _eprint(prog, f"link closed: {exc}")
+        rc = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sitl.close_logs()
+        sitl.transport.close()
+    report = sitl.report()
+    if args.json:
+        print(json.dumps(report), flush=True)
+    else:
+        for k, v in report.items():
+            if k != "events":
+                print(f"{k}: {v}")
+        for e in report["events"]:
+            print(f"event: {e}")
+        sys.stdout.flush()
+    return rc
+
+
+# ---- fly ----------------------------------------------------------------------------------------------
+def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--connect", required=True, metavar="udp:HOST:PORT|serial:DEVICE:BAUD")
+    parser.add_argument("--controller", choices=("pid", "mpc-pid"), default="mpc-pid")
+    parser.add_argument("--scenario", choices=("hover", "step", "tracking", "disturbance"), default="step")
+    parser.add_argument("--angle-deg", type=_finite_number, default=30.0)
+    parser.add_argument("--axis", choices=("roll", "pitch", "yaw"), default="roll")
+    parser.add_argument("--duration-s", type=_finite_number, default=5.0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the tracking scenario's targets")
+    parser.add_argument("--key", metavar="FILE", help="32-byte MAVLink 2 signing key")
+    parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
+    parser.add_argument("--log", metavar="DIR", help="write fly-timeseries.csv and fly-events.csv here")
+    parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    parser.add_argument("--connect-timeout-s", type=_finite_number, default=5.0)
+    parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")
+
+
+def build_fly(args: argparse.Namespace):
+    from ..control import make_controller
+    from ..params import load_params
+    from ..sim.scenarios import Scenario
+    from .ground import FlyConfig, GroundStation
+    from .security import load_key
+    from .transport import SerialTransport, UdpTransport, parse_connect
+
+    kind, target = parse_connect(args.connect, allow_remote=args.allow_remote)
+    if args.connect_timeout_s <= 0:
+        raise ConfigError("--connect-timeout-s must be > 0")
+    params = load_params(args.params)
+    scenario = Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
+                        seed=args.seed)
+    key = load_key(args.key) if args.key else None
+    controller = make_controller(args.controller, params)
+    warning = None
+    if kind == "udp":
+        host, port = target
+        bind_host = "127.0.0.1" if host in ("127.0.0.1", "localhost") or host.startswith("127.") else (
+            "::" if ":" in host else "0.0.0.0")
+        transport = UdpTransport((bind_host, 0), remote=(host, port), allow_remote=args.allow_remote)
+    else:
+        device, baud = target
+        rate = float(params.timing.outer_rate_hz)
+        warning = budget_warning(baud, Rates(command_hz=rate), signed=key is not None)
+        transport = SerialTransport(device, baud)
+    cfg = FlyConfig(params=params, scenario=scenario, key=key, log_dir=Path(args.log) if args.log else None,
+                    connect_timeout_s=args.connect_timeout_s)
+    return GroundStation(cfg, transport, controller), warning
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    from .ground import ConnectError
+
+    prog = "sphere-mpc fly"
+    try:
+        gs, warning = build_fly(args)
+    except SphereMpcError as exc:
+        _eprint(prog, f"error: {exc}")
+        return 2
+    if warning:
+        _eprint(prog, f"warning: {warning}")
+    _sigterm_as_interrupt()
+    try:
+        try:
+            gs.connect()
+        except ConnectError as exc:
+            _eprint(prog, f"error: {exc}")
+            return 1
+        except KeyboardInterrupt:
+            _eprint(prog, "interrupted before the flight started")
+            return 1
+        try:
+            result = gs.fly()
+        except LinkError as exc:
+            _eprint(prog, f"error: {exc}")
+            return 1
+    finally:
+        gs.close_logs()
+        gs.transport.close()
+    if args.json:
+        print(json.dumps(result), flush=True)
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+        sys.stdout.flush()
+    return 1 if result["stop_reason"] == "link closed" else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sphere_mpc.link {sitl,fly} ...`` (the same commands as ``sphere-mpc sitl/fly``)."""
+    parser = argparse.ArgumentParser(prog="python -m sphere_mpc.link")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_sitl_arguments(sub.add_parser("sitl", help="run the SITL flight controller"))
+    add_fly_arguments(sub.add_parser("fly", help="fly the outer controller against a live link"))
+    args = parser.parse_args(argv)
+    return run_sitl(args) if args.command == "sitl" else run_fly(args)

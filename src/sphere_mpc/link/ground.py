@@ -1,0 +1,438 @@
+"""The ground station: the outer controller at 100 Hz against a live MAVLink 2 link (Alg. 2 lines 4, 18).
+
+Each cycle ``k`` is released at the absolute time ``t_start + k / outer_rate_hz`` (never ``sleep(period)``,
+which accumulates drift); while waiting, the loop reads the link (``select``), so telemetry and TIMESYNC
+replies are time-stamped as they arrive. A cycle reads the latest measurement (Alg. 2 line 4), runs the
+controller, and writes SET_ATTITUDE_TARGET (line 18). Cycles released more than one period late are
+skipped and counted as deadline misses.
+
+Telemetry gaps: if the latest ATTITUDE is older than two periods the measurement is predicted forward
+with its own rates (angles += rates * age, z += vz * age) for up to ``predict_limit_s``; after that the
+station holds: it sends zero body rates with the last thrust and does not update the controller (so
+integrators do not wind up on stale data) until telemetry returns.
+
+The link's round trip is measured with TIMESYNC (2 Hz); ``controller.set_input_delay(median RTT / 2)``
+feeds it to the delay compensation (MPC-PID; the PID ignores it, as in the paper's baseline).
+
+Before the flight the station sets the vehicle's rate-loop gains to ``controller.inner_rate_gains`` with
+PARAM_SET and waits for every PARAM_VALUE echo: the PID's rate loop then runs on the flight controller
+exactly as MPC-PID's does, and a vehicle that refuses our packets (e.g. a signing key mismatch) is
+detected before anything is flown.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import statistics
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..control.base import Command, CommandMode, Controller, Measurement
+from ..errors import LinkError
+from ..params import Params
+from .security import SignatureVerifier, Verdict
+from .sitl import CsvLog
+from .wire import (
+    GCS_COMPID,
+    GCS_SYSID,
+    RATE_GAIN_PARAM_IDS,
+    VEHICLE_SYSID,
+    VOLTAGE_COMP_PARAM_ID,
+    Decoder,
+    Encoder,
+    FrameParser,
+    TelemetryAssembler,
+)
+
+
+class ConnectError(LinkError):
+    """The vehicle did not answer (no telemetry) or refused our packets before the flight started."""
+
+
+@dataclass
+class FlyConfig:
+    params: Params
+    scenario: Any  # sim.scenarios.Scenario
+    key: bytes | None = None
+    log_dir: Path | None = None
+    connect_timeout_s: float = 5.0
+    predict_limit_s: float = 0.1
+    timesync_rate_hz: float = 2.0
+    heartbeat_rate_hz: float = 1.0
+    retry_period_s: float = 0.2  # connect phase: HEARTBEAT / PARAM_SET retries
+    serial_idle_flush_s: float = 0.02
+
+
+@dataclass
+class FlyStats:
+    msgs_sent: int = 0
+    msgs_received: int = 0
+    msgs_dropped: int = 0  # vehicle frames missing from its sequence numbers (lost or corrupted)
+    msgs_rejected: int = 0  # telemetry failing the signature check (with a key)
+    send_errors: int = 0
+    cycles: int = 0
+    deadline_misses: int = 0
+    predicted_cycles: int = 0
+    hold_cycles: int = 0
+    telemetry_gaps: int = 0
+    vehicle_failsafe_events: int = 0
+    rtts_s: list[float] = field(default_factory=list)
+    lateness_s: list[float] = field(default_factory=list)
+    solve_times_s: list[float] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+
+
+class GroundStation:
+    def __init__(self, config: FlyConfig, transport, controller: Controller, clock=time.monotonic) -> None:
+        self.cfg = config
+        self.params = config.params
+        self.transport = transport
+        self.controller = controller
+        self.clock = clock
+        self.encoder = Encoder(GCS_SYSID, GCS_COMPID, config.key, link_id=1)
+        self.decoder = Decoder()
+        self.parser = FrameParser()
+        self.verifier = SignatureVerifier(config.key) if config.key is not None else None
+        self.telemetry = TelemetryAssembler()
+        self.stats = FlyStats()
+        self.param_acks: dict[str, float] = {}
+        self.vehicle_status: int | None = None
+        self.vehicle_texts: list[str] = []
+        self._last_seq: int | None = None
+        self._timesync_pending: dict[int, float] = {}
+        self._input_delay_s: float | None = None
+        self._stop = False
+        self._t0 = clock()
+        self._ts_log: CsvLog | None = None
+        self._ev_log: CsvLog | None = None
+        if config.log_dir is not None:
+            d = Path(config.log_dir)
+            self._ts_log = CsvLog(d / "fly-timeseries.csv", [
+                "t_s", "ref_z_m", "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad", "roll_rad", "pitch_rad",
+                "yaw_rad", "p_rad_s", "q_rad_s", "r_rad_s", "z_m", "vz_m_s", "voltage_v", "telemetry_age_ms",
+                "estimate", "cmd_p_rad_s", "cmd_q_rad_s", "cmd_r_rad_s", "cmd_thrust_n", "lateness_ms",
+                "solve_time_us", "rtt_ms"])
+            self._ev_log = CsvLog(d / "fly-events.csv", ["t_s", "event", "detail"])
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def now_s(self) -> float:
+        return self.clock() - self._t0
+
+    def event(self, what: str, detail: str = "") -> None:
+        t = self.now_s()
+        if len(self.stats.events) < 1000:
+            self.stats.events.append(f"t={t:.3f}s {what} {detail}".rstrip())
+        if self._ev_log is not None:
+            self._ev_log.row([t, what, detail])
+
+    # ---- link ------------------------------------------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        if self.transport.send_to(data):
+            self.stats.msgs_sent += 1
+        else:
+            self.stats.send_errors += 1
+
+    def _pump(self, until_s: float) -> None:
+        """Read the link until the clock reaches ``until_s`` (absolute, our clock)."""
+        fd = self.transport.fileno()
+        while True:
+            rem = until_s - self.clock()
+            if rem <= 0:
+                break
+            try:
+                r, _, _ = select.select([fd], [], [], rem)
+            except InterruptedError:
+                r = []
+            if r:
+                self._receive()
+        self._receive()
+
+    def _receive(self) -> None:
+        now = self.clock()
+        for data, _peer, datagram in self.transport.receive():
+            self.parser.last_rx_s = now
+            frames = self.parser.feed(data)
+            if datagram:
+                frames += self.parser.flush()
+            for f in frames:
+                self._handle(f, now)
+        if self.parser.pending_bytes and now - self.parser.last_rx_s > self.cfg.serial_idle_flush_s:
+            for f in self.parser.flush():
+                self._handle(f, now)
+
+    def _handle(self, frame, now: float) -> None:
+        if frame.sysid != VEHICLE_SYSID:
+            return
+        if self.verifier is not None and self.verifier.check(frame) is not Verdict.ACCEPTED:
+            self.stats.msgs_rejected += 1
+            return
+        msg = self.decoder.decode(frame)
+        if msg is None:
+            return
+        self.stats.msgs_received += 1
+        if self._last_seq is not None:
+            self.stats.msgs_dropped += (frame.seq - self._last_seq - 1) % 256
+        self._last_seq = frame.seq
+        kind = msg.get_type()
+        if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS"):
+            self.telemetry.update(msg, now)
+        elif kind == "TIMESYNC" and msg.tc1 != 0:
+            sent = self._timesync_pending.pop(msg.ts1, None)
+            if sent is not None:
+                self.stats.rtts_s.append(now - sent)
+                self._update_input_delay()
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            self.param_acks[name] = float(msg.param_value)
+        elif kind == "HEARTBEAT":
+            if msg.system_status != self.vehicle_status:
+                if self.vehicle_status is not None:
+                    states = mavlink2.enums["MAV_STATE"]
+                    st = msg.system_status
+                    self.event("vehicle status", states[st].name if st in states else str(st))
+                self.vehicle_status = msg.system_status
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+            if len(self.vehicle_texts) < 1000:
+                self.vehicle_texts.append(text)
+            if text.startswith("FAILSAFE entry"):
+                self.stats.vehicle_failsafe_events += 1
+            self.event("vehicle", text)
+
+    def _update_input_delay(self) -> None:
+        recent = self.stats.rtts_s[-9:]
+        delay = statistics.median(recent) / 2.0
+        if self._input_delay_s is None or abs(delay - self._input_delay_s) > 0.5e-3:
+            self._input_delay_s = delay
+            self.controller.set_input_delay(delay)
+
+    def _timesync(self) -> None:
+        now = self.clock()
+        ts1 = int(now * 1e9)
+        self._timesync_pending[ts1] = now
+        if len(self._timesync_pending) > 32:  # unanswered requests: forget the oldest
+            del self._timesync_pending[min(self._timesync_pending)]
+        self._send(self.encoder.timesync(0, ts1))
+
+    # ---- connect ---------------------------------------------------------------------------------------
+    def wanted_params(self) -> dict[str, float]:
+        gains = self.controller.inner_rate_gains
+        if gains is None:
+            raise LinkError(f"controller '{self.controller.name}' sends torques: the link carries body rates")
+        want = {}
+        for axis, g in enumerate(gains):
+            for k, v in enumerate((g.kp, g.ki, g.kd)):
+                want[RATE_GAIN_PARAM_IDS[3 * axis + k]] = float(v)
+        want[VOLTAGE_COMP_PARAM_ID] = 1.0 if getattr(self.controller, "voltage_compensation", True) else 0.0
+        return want
+
+    def connect(self) -> None:
+        want = self.wanted_params()
+        deadline = self.clock() + self.cfg.connect_timeout_s
+        while True:
+            now = self.clock()
+            pending = [k for k, v in want.items()
+                       if k not in self.param_acks or not math.isclose(self.param_acks[k], v, rel_tol=1e-5,
+                                                                       abs_tol=1e-9)]
+            if not pending and self.telemetry.measurement() is not None:
+                break
+            if now >= deadline:
+                if self.telemetry.attitude_count == 0:
+                    extra = (f" ({self.stats.msgs_rejected} rejected: wrong or missing --key?)"
+                             if self.stats.msgs_rejected else "")
+                    raise ConnectError(
+                        f"no telemetry from the vehicle within {self.cfg.connect_timeout_s:g} s{extra}")
+                refused = [t for t in self.vehicle_texts if t.startswith("REJECTED")]
+                why = f": vehicle says '{refused[-1]}'" if refused else ""
+                raise ConnectError(f"vehicle did not acknowledge {len(pending)} rate-loop parameter(s) "
+                                   f"within {self.cfg.connect_timeout_s:g} s{why} (signing key mismatch?)")
+            self._send(self.encoder.heartbeat(False, mavlink2.MAV_STATE_ACTIVE))
+            for k in pending:
+                self._send(self.encoder.param_set(k, want[k]))
+            self._timesync()
+            self._pump(min(deadline, now + self.cfg.retry_period_s))
+        self.event("connected", f"rate gains set ({len(want)} parameters acknowledged)")
+
+    # ---- estimate --------------------------------------------------------------------------------------
+    def estimate(self, now: float, t_flight_s: float,
+                 period_s: float) -> tuple[Measurement | None, str, float]:
+        m = self.telemetry.measurement()
+        if m is None:
+            return None, "hold", math.inf
+        age = now - self.telemetry.received_at_s
+        if age <= 2.0 * period_s:
+            fresh = Measurement(t_flight_s, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
+            return fresh, "fresh", age
+        if age <= self.cfg.predict_limit_s:
+            eul = m.euler_rad + m.rates_rad_s * age  # small-angle: Euler rates ~ body rates near level
+            pred = Measurement(t_flight_s, eul, m.rates_rad_s, m.z_m + m.vz_m_s * age, m.vz_m_s, m.voltage_v)
+            return pred, "predicted", age
+        return None, "hold", age
+
+    # ---- flight ----------------------------------------------------------------------------------------
+    def fly(self) -> dict:
+        from ..sim.simulate import safe_command
+
+        sc = self.cfg.scenario
+        rate_hz = self.params.timing.outer_rate_hz
+        period = 1.0 / rate_hz
+        n_cycles = int(round(sc.duration_s * rate_hz))
+        ts_period = 1.0 / self.cfg.timesync_rate_hz
+        hb_period = 1.0 / self.cfg.heartbeat_rate_hz
+        self.controller.reset()
+        if self._input_delay_s is not None:
+            self.controller.set_input_delay(self._input_delay_s)
+        hover = self.params.vehicle.hover_thrust_n
+        rotor_max_n = self.params.vehicle.rotor_thrust_max_n
+        last_cmd = Command(CommandMode.RATES, np.zeros(3), hover)
+        t_rec: list[float] = []
+        ref_rec: list[np.ndarray] = []
+        meas_rec: list[np.ndarray] = []
+        z_rec: list[float] = []
+        last_state = "fresh"
+        stop_reason = "completed"
+        t_start = self.clock() + period
+        next_ts = next_hb = t_start
+        k = 0
+        self.event("flight start", f"{self.controller.name} {sc.kind} {sc.angle_deg:g} deg {sc.axis}")
+        try:
+            while k < n_cycles and not self._stop:
+                release = t_start + k * period
+                self._pump(release)
+                now = self.clock()
+                late = now - release
+                if late > period:  # released more than a period late: skip the missed cycles
+                    skipped = int(late // period)
+                    self.stats.deadline_misses += skipped
+                    k += skipped
+                    if k >= n_cycles:
+                        break
+                    release = t_start + k * period
+                    late = now - release
+                t_flight = k * period
+                ref = sc.reference_at(t_flight)
+                meas, state, age = self.estimate(now, t_flight, period)
+                if state != last_state:
+                    if state != "fresh":
+                        self.stats.telemetry_gaps += state == "predicted" or last_state == "fresh"
+                    self.event(f"telemetry {state}", f"age {age * 1000:.0f} ms")
+                    last_state = state
+                solve_s = math.nan
+                if meas is None:
+                    self.stats.hold_cycles += 1
+                    cmd = Command(CommandMode.RATES, np.zeros(3), last_cmd.thrust_n)
+                else:
+                    self.stats.predicted_cycles += state == "predicted"
+                    c0 = time.perf_counter()
+                    cmd = self.controller.update(t_flight, meas, ref)
+                    solve_s = time.perf_counter() - c0
+                    self.stats.solve_times_s.append(solve_s)
+                    cmd, _ = safe_command(self.params, cmd)
+                    if cmd.mode != CommandMode.RATES:
+                        raise LinkError("controller returned a torque command: the link carries body rates")
+                self._send(self.encoder.set_attitude_target(t_flight, cmd, rotor_max_n))
+                last_cmd = cmd
+                done = self.clock()
+                if done - release > period:
+                    self.stats.deadline_misses += 1
+                self.stats.lateness_s.append(late)
+                self.stats.cycles += 1
+                if now >= next_ts:
+                    self._timesync()
+                    next_ts += ts_period
+                if now >= next_hb:
+                    self._send(self.encoder.heartbeat(False, mavlink2.MAV_STATE_ACTIVE))
+                    next_hb += hb_period
+                raw = self.telemetry.measurement()
+                if raw is not None:
+                    t_rec.append(t_flight)
+                    ref_rec.append(ref)
+                    meas_rec.append(raw.euler_rad)
+                    z_rec.append(raw.z_m)
+                if self._ts_log is not None:
+                    r = raw
+                    vals = ([*r.euler_rad, *r.rates_rad_s, r.z_m, r.vz_m_s, r.voltage_v] if r is not None
+                            else [math.nan] * 9)
+                    rtt = self.stats.rtts_s[-1] * 1000.0 if self.stats.rtts_s else math.nan
+                    self._ts_log.row([t_flight, *map(float, ref), *map(float, vals), age * 1000.0, state,
+                                      *map(float, cmd.setpoint), float(cmd.thrust_n), late * 1000.0,
+                                      solve_s * 1e6, rtt])
+                k += 1
+        except KeyboardInterrupt:
+            stop_reason = "interrupted"
+        except LinkError as exc:
+            if isinstance(exc, ConnectError) or "closed" not in str(exc):
+                raise
+            stop_reason = "link closed"
+            self.event("link closed", str(exc))
+        if self._stop:
+            stop_reason = "stopped"
+        self.event("flight end", stop_reason)
+        self.close_logs()
+        return self._result(np.array(t_rec), np.array(ref_rec).reshape(-1, 4),
+                            np.array(meas_rec).reshape(-1, 3), np.array(z_rec), stop_reason)
+
+    def close_logs(self) -> None:
+        for log in (self._ts_log, self._ev_log):
+            if log is not None:
+                log.close()
+        self._ts_log = self._ev_log = None
+
+    # ---- result ----------------------------------------------------------------------------------------
+    def _result(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray, z: np.ndarray,
+                stop_reason: str) -> dict:
+        sc = self.cfg.scenario
+        ax = sc.axis_index
+        out: dict[str, Any] = {}
+        if t.size:
+            from ..experiments.metrics import compute_metrics
+
+            times, _ = sc.step_schedule()
+            out.update(compute_metrics(t, ref[:, 1 + ax], meas[:, ax], step_times_s=times,
+                                       wrap=sc.axis == "yaw"))
+            out["altitude_rmse_m"] = float(np.sqrt(np.mean((z - ref[:, 0]) ** 2)))
+        s = self.stats
+        lat_ms = np.asarray(s.lateness_s) * 1000.0
+        sol_us = np.asarray(s.solve_times_s) * 1e6
+        out.update({
+            "controller": self.controller.name,
+            "params": self.params.name,
+            "scenario": sc.kind,
+            "axis": sc.axis,
+            "angle_deg": sc.angle_deg,
+            "duration_s": sc.duration_s,
+            "stop_reason": stop_reason,
+            "cycles": s.cycles,
+            "period_jitter_ms_p50": float(np.percentile(lat_ms, 50)) if lat_ms.size else None,
+            "period_jitter_ms_p99": float(np.percentile(lat_ms, 99)) if lat_ms.size else None,
+            "period_jitter_ms_max": float(np.max(lat_ms)) if lat_ms.size else None,
+            "deadline_misses": s.deadline_misses,
+            "solve_time_us_median": float(np.median(sol_us)) if sol_us.size else None,
+            "solve_time_us_p99": float(np.percentile(sol_us, 99)) if sol_us.size else None,
+            "link_rtt_ms_median": float(np.median(s.rtts_s) * 1000.0) if s.rtts_s else None,
+            "link_rtt_ms_max": float(np.max(s.rtts_s) * 1000.0) if s.rtts_s else None,
+            "input_delay_ms": self._input_delay_s * 1000.0 if self._input_delay_s is not None else None,
+            "msgs_sent": s.msgs_sent,
+            "msgs_received": s.msgs_received,
+            "msgs_dropped": s.msgs_dropped,
+            "msgs_rejected": s.msgs_rejected,
+            "crc_errors": self.parser.stats.errors,
+            "send_errors": s.send_errors,
+            "telemetry_gaps": s.telemetry_gaps,
+            "predicted_cycles": s.predicted_cycles,
+            "hold_cycles": s.hold_cycles,
+            "vehicle_failsafe_events": s.vehicle_failsafe_events,
+            "signing": self.verifier is not None,
+        })
+        cs = self.controller.stats
+        out["fallbacks"] = cs.fallbacks
+        out["rejected_measurements"] = cs.rejected_measurements
+        return out
