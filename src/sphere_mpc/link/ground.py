@@ -67,6 +67,8 @@ class FlyConfig:
     heartbeat_rate_hz: float = 1.0
     retry_period_s: float = 0.2  # connect phase: HEARTBEAT / PARAM_SET retries
     serial_idle_flush_s: float = 0.02
+    phase_lock_s: float = 1.0  # telemetry observed before the flight to phase-lock the loop to it
+    phase_margin_s: float = 0.0005
 
 
 @dataclass
@@ -107,6 +109,7 @@ class GroundStation:
         self._last_seq: int | None = None
         self._timesync_pending: dict[int, float] = {}
         self._input_delay_s: float | None = None
+        self._attitude_arrivals: list[float] = []
         self._stop = False
         self._t0 = clock()
         self._ts_log: CsvLog | None = None
@@ -183,7 +186,8 @@ class GroundStation:
         self._last_seq = frame.seq
         kind = msg.get_type()
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS"):
-            self.telemetry.update(msg, now)
+            if self.telemetry.update(msg, now) and len(self._attitude_arrivals) < 4096:
+                self._attitude_arrivals.append(now)
         elif kind == "TIMESYNC" and msg.tc1 != 0:
             sent = self._timesync_pending.pop(msg.ts1, None)
             if sent is not None:
@@ -260,6 +264,42 @@ class GroundStation:
             self._timesync()
             self._pump(min(deadline, now + self.cfg.retry_period_s))
         self.event("connected", f"rate gains set ({len(want)} parameters acknowledged)")
+        # a second of telemetry: its arrival phase (for phase-locking the loop) and a controller warm-up
+        t_end = self.clock() + self.cfg.phase_lock_s
+        while self.clock() < t_end:
+            self._send(self.encoder.heartbeat(False, mavlink2.MAV_STATE_ACTIVE))
+            self._timesync()
+            self._pump(min(t_end, self.clock() + self.cfg.retry_period_s))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the controller on the live measurement without sending anything: first-call costs (JIT
+        compilation, solver set-up) are paid here, not in the first real cycles. Reset afterwards."""
+        m = self.telemetry.measurement()
+        if m is None:
+            return
+        ref = np.array([m.z_m, 0.0, 0.0, 0.0])
+        for k in range(20):
+            self.controller.update(k * 0.01, m, ref)
+        self.controller.reset()
+
+    def phase_locked_start(self, period_s: float) -> float:
+        """First release time >= now + one period, placed ``phase_margin_s`` after telemetry usually arrives.
+
+        Sensor and loop run at the same rate on different clocks; releasing just after the telemetry
+        arrives keeps the measurement the controller sees about ``phase_margin_s`` old instead of a
+        random 0..period (the phase drifts only with the clocks' rate difference)."""
+        base = self.clock() + period_s
+        arr = np.asarray(self._attitude_arrivals[-200:])
+        if arr.size < 10:
+            return base
+        phases = np.mod(arr - base, period_s)
+        # circular median: unwrap around the circular mean so a phase near 0/period does not split
+        ang = phases / period_s * 2 * np.pi
+        mean = np.angle(np.mean(np.exp(1j * ang)))
+        rel = np.angle(np.exp(1j * (ang - mean)))
+        phase = (mean + float(np.median(rel))) / (2 * np.pi) * period_s
+        return base + (phase + self.cfg.phase_margin_s) % period_s
 
     # ---- estimate --------------------------------------------------------------------------------------
     def estimate(self, now: float, t_flight_s: float,
@@ -299,7 +339,7 @@ class GroundStation:
         z_rec: list[float] = []
         last_state = "fresh"
         stop_reason = "completed"
-        t_start = self.clock() + period
+        t_start = self.phase_locked_start(period)
         next_ts = next_hb = t_start
         k = 0
         self.event("flight start", f"{self.controller.name} {sc.kind} {sc.angle_deg:g} deg {sc.axis}")
