@@ -140,8 +140,8 @@ class BatteryParams:
 
     cells: int = 3
     capacity_ah: float = 2.2
-    r0_ohm: float = 0.036
-    r1_ohm: float = 0.015
+    r0_ohm: float = 0.015  # 5 mOhm per cell: a 2.2 Ah 60C pack (max power E^2 / 4 R0 ~ 2.5 kW)
+    r1_ohm: float = 0.010
     c1_farad: float = 2000.0  # R1 C1 = 30 s polarisation time constant
     soc_initial: float = 0.95
     # Electrical -> shaft power efficiency of motor + ESC: current = shaft power / (efficiency * V).

@@ -1,0 +1,57 @@
+"""Every controller honours the one Controller contract (RotorPy-style conformance test)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sphere_mpc.control import CONTROLLERS, make_controller
+from sphere_mpc.control.base import Command, CommandMode, Controller, Measurement
+from sphere_mpc.errors import ConfigError
+from sphere_mpc.params import Params
+
+
+def _controller(name):
+    try:
+        return make_controller(name, Params())
+    except ImportError as exc:  # pragma: no cover - only while a controller is being written
+        pytest.skip(f"{name} not available: {exc}")
+
+
+def meas(t=0.0, roll=0.0, rate=0.0, volt=12.0):
+    return Measurement(t, np.array([roll, 0.0, 0.0]), np.array([rate, 0.0, 0.0]), 1.0, 0.0, volt)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_contract(name):
+    c = _controller(name)
+    assert isinstance(c, Controller)
+    c.reset()
+    c.set_input_delay(0.02)
+    ref = np.array([1.0, math.radians(10), 0.0, 0.0])
+    cmds = [c.update(0.01 * k, meas(0.01 * k, roll=0.001 * k), ref) for k in range(20)]
+    for cmd in cmds:
+        assert isinstance(cmd, Command)
+        assert np.all(np.isfinite(cmd.setpoint)) and math.isfinite(cmd.thrust_n)
+        assert 0.0 <= cmd.thrust_n <= 4 * 9.5
+    assert (cmds[-1].mode == CommandMode.RATES) == (c.inner_rate_gains is not None)
+    # a positive roll error asks for a positive roll rate or torque
+    assert cmds[0].setpoint[0] > 0
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_bad_measurement_is_rejected_and_logged(name):
+    c = _controller(name)
+    c.reset()
+    ref = np.array([1.0, 0.0, 0.0, 0.0])
+    good = c.update(0.0, meas(), ref)
+    bad = c.update(0.01, meas(roll=float("nan")), ref)
+    assert np.all(np.isfinite(bad.setpoint)) and math.isfinite(bad.thrust_n)
+    assert c.stats.rejected_measurements == 1
+    assert any("reject" in e for e in c.stats.events)
+    assert good.mode == bad.mode
+
+
+def test_unknown_controller():
+    with pytest.raises(ConfigError, match="unknown controller"):
+        make_controller("lqr", Params())

@@ -1,0 +1,68 @@
+"""The CLI: JSON contract, files, and one-line errors with exit status 2."""
+
+import json
+
+import pytest
+
+from sphere_mpc.cli import main
+
+
+def test_simulate_json_contract(capsys, tmp_path):
+    rc = main(["simulate", "--controller", "pid", "--scenario", "step", "--duration-s", "2", "--json",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    m = json.loads(capsys.readouterr().out)
+    for k in ("rmse_deg", "max_error_deg", "final_error_deg", "overshoot_deg", "rise_time_s", "settling_time_s",
+              "iae_deg_s", "arpi", "sim_time_s", "wall_time_s", "realtime_factor", "seed"):
+        assert k in m
+    assert m["sim_time_s"] == 2.0
+    assert (tmp_path / "pid_step_roll_seed0.csv").stat().st_size > 1000
+    png = (tmp_path / "pid_step_roll_seed0.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--controller", "nope"],
+    ["simulate", "--scenario", "nope"],
+    ["simulate", "--axis", "sideways"],
+    ["simulate", "--duration-s", "-1"],
+    ["simulate", "--duration-s", "0"],
+    ["simulate", "--latency-ms", "-5"],
+    ["simulate", "--loss", "1.5"],
+    ["simulate", "--params", "/nonexistent.toml"],
+    ["simulate", "--duration-s", "abc"],
+])
+def test_bad_input_one_line_exit_2(argv, capsys):
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse exits itself
+        rc = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and "Traceback" not in err[0]
+
+
+def test_bad_toml(tmp_path, capsys):
+    f = tmp_path / "bad.toml"
+    f.write_text('mass_kg = "heavy"\n[[[\n')
+    assert main(["simulate", "--params", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "malformed TOML" in err[0]
+
+
+def test_unwritable_out(capsys, tmp_path):
+    ro = tmp_path / "ro"
+    ro.write_text("a file, not a folder")
+    assert main(["simulate", "--duration-s", "0.5", "--out", str(ro / "sub")]) == 2
+
+
+def test_params_prints_loadable_toml(capsys, tmp_path):
+    assert main(["params", "--params", "paper-table2"]) == 0
+    cap = capsys.readouterr()
+    assert "inertia" in cap.err  # the triangle-inequality warning, one line
+    f = tmp_path / "p.toml"
+    f.write_text(cap.out)
+    from sphere_mpc.params import load_params
+
+    with pytest.warns(UserWarning):
+        assert load_params(f).vehicle.inertia_kg_m2[0] == 8.810e-2
