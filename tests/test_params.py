@@ -63,7 +63,8 @@ def test_toml_round_trip(tmp_path):
 
 def test_override_on_base(tmp_path):
     f = tmp_path / "o.toml"
-    f.write_text('base = "paper-table2"\n[vehicle]\nmass_kg = 1.5\n[pid]\nangle_gains = [[1000, 0, 0], [1, 2, 3], [4, 5, 6]]\n')
+    f.write_text('base = "paper-table2"\n[vehicle]\nmass_kg = 1.5\n'
+                 '[pid]\nangle_gains = [[1000, 0, 0], [1, 2, 3], [4, 5, 6]]\n')
     with pytest.warns(PhysicsWarning):
         p = load_params(f)
     assert p.vehicle.mass_kg == 1.5 and p.vehicle.inertia_kg_m2[0] == 8.810e-2

@@ -187,8 +187,8 @@ class EscParams:
     duty_min: float = 0.0
     duty_max: float = 1000.0
     # Without voltage compensation the flight controller assumes this voltage (the one it was tuned at:
-    # the loaded pack at the start of a flight).
-    calibration_voltage_v: float = 11.7
+    # the loaded pack at hover at the start of a flight: 12.14 V with the default battery).
+    calibration_voltage_v: float = 12.1
 
     def __post_init__(self) -> None:
         _finite("esc.intercept", self.intercept)
