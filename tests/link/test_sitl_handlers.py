@@ -1,0 +1,168 @@
+"""SITL and ground-station frame handling driven through an in-memory transport (no clock, no sockets)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from linkhelpers import FakeTransport
+
+from sphere_mpc.control.base import Command, CommandMode
+from sphere_mpc.link.ground import FlyConfig, GroundStation
+from sphere_mpc.link.sitl import SitlConfig, SitlFlightController
+from sphere_mpc.link.wire import RATE_GAIN_PARAM_IDS, Encoder
+from sphere_mpc.params import load_params
+
+KEY = bytes(range(100, 132))
+PARAMS = load_params()
+GCS = ("127.0.0.1", 40000)
+
+
+def _sitl(key=None):
+    return SitlFlightController(SitlConfig(PARAMS, key=key), FakeTransport())
+
+
+def _pump(sitl, now=1.0):
+    sitl._receive(now, True)
+    for frame, peer in sitl.rx.pop_due(now):
+        sitl._handle(frame, peer, now)
+
+
+def _cmd(enc, roll_rate=2.0):
+    return enc.set_attitude_target(0.0, Command(CommandMode.RATES, np.array([roll_rate, 0, 0]), 12.0), 9.5)
+
+
+def test_unsigned_command_with_key_is_counted_and_not_acted_on():
+    sitl = _sitl(KEY)
+    before = sitl.last_command
+    sitl.transport.inject(_cmd(Encoder(255, 190)), GCS)
+    _pump(sitl)
+    s = sitl.stats
+    assert s.commands_accepted == 0 and s.commands_rejected_unsigned == 1
+    assert sitl.mode == "standby" and sitl.last_command is before and sitl.last_command_s is None
+    assert GCS in sitl.monitors and GCS not in sitl.peers  # gets telemetry, nothing else
+
+
+def test_signed_command_accepted_and_its_replay_rejected():
+    sitl = _sitl(KEY)
+    raw = _cmd(Encoder(255, 190, KEY, link_id=1), roll_rate=0.5)
+    sitl.transport.inject(raw, GCS)
+    _pump(sitl, 1.0)
+    assert sitl.stats.commands_accepted == 1 and sitl.mode == "active"
+    np.testing.assert_allclose(sitl.last_command.setpoint, [0.5, 0, 0], atol=1e-6)
+    t_accepted = sitl.last_command_s
+    for _ in range(3):
+        sitl.transport.inject(raw, ("127.0.0.1", 50000))  # replayed, even from another address
+    _pump(sitl, 1.1)
+    assert sitl.stats.commands_accepted == 1 and sitl.stats.commands_rejected_replay == 3
+    assert sitl.last_command_s == t_accepted
+
+
+def test_forged_packets_do_not_lock_out_the_genuine_sender():
+    sitl = _sitl(KEY)
+    enc = Encoder(255, 190, KEY, link_id=1)
+    sitl.transport.inject(_cmd(enc), GCS)
+    _pump(sitl, 1.0)
+    forged = bytearray(_cmd(enc))
+    ts = int.from_bytes(forged[-12:-6], "little") + 10**12
+    forged[-12:-6] = ts.to_bytes(6, "little")  # far future, wrong signature
+    for _ in range(5):
+        sitl.transport.inject(bytes(forged), ("127.0.0.1", 6666))
+    _pump(sitl, 1.1)
+    assert sitl.stats.commands_rejected_bad_signature == 5
+    sitl.transport.inject(_cmd(enc), GCS)
+    _pump(sitl, 1.2)
+    assert sitl.stats.commands_accepted == 2
+
+
+def test_param_set_changes_rate_gains_and_is_echoed():
+    sitl = _sitl()
+    enc = Encoder(255, 190)
+    sitl.transport.inject(enc.param_set("RATE_RLL_P", 2.5), GCS)
+    _pump(sitl)
+    assert sitl.rate_gains[0].kp == pytest.approx(2.5)
+    replies = [d for d, p in sitl.tx.pop_due(10.0) if p == GCS]
+    assert replies, "PARAM_VALUE echo expected"
+    assert RATE_GAIN_PARAM_IDS[0].encode() in replies[-1]
+
+
+def test_failsafe_after_timeout_then_recovery():
+    sitl = _sitl()
+    enc = Encoder(255, 190)
+    sitl.transport.inject(_cmd(enc, 0.1), GCS)
+    _pump(sitl, 1.0)
+    sitl._check_failsafe(1.0 + 0.49)
+    assert sitl.mode == "active"
+    sitl._check_failsafe(1.0 + 0.51)
+    assert sitl.mode == "failsafe" and sitl.stats.failsafe_entries == 1
+    # the failsafe flies the level-and-hold law: rates oppose the attitude
+    m = sitl.sim.measurement()
+    cmd = sitl.hold_command(type(m)(m.t_s, np.array([0.2, -0.1, 0.0]), m.rates_rad_s, m.z_m, m.vz_m_s,
+                                    m.voltage_v), 1.0)
+    assert cmd.setpoint[0] < 0 < cmd.setpoint[1]
+    sitl.transport.inject(_cmd(enc, 0.1), GCS)
+    _pump(sitl, 2.0)
+    assert sitl.mode == "active" and sitl.stats.failsafe_exits == 1
+
+
+_SITL_KEYED = _sitl(KEY)
+_SITL_OPEN = _sitl()
+_GOOD = [_cmd(Encoder(255, 190, KEY, link_id=3)), Encoder(255, 190, KEY).param_set("RATE_PIT_D", 0.3),
+         Encoder(255, 190).timesync(0, 123), Encoder(255, 190, KEY).heartbeat(False, 4), _cmd(Encoder(255, 190))]
+
+
+def _corrupt(data: bytes, flips) -> bytes:
+    b = bytearray(data)
+    for pos, val in flips:
+        if b:
+            b[pos % len(b)] = val
+    return bytes(b)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.one_of(st.binary(max_size=300),
+                          st.tuples(st.sampled_from(range(len(_GOOD))),
+                                    st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=4))),
+                max_size=12),
+       st.booleans())
+def test_sitl_survives_random_and_corrupted_streams(chunks, datagram):
+    for sitl in (_SITL_KEYED, _SITL_OPEN):
+        accepted = sitl.stats.commands_accepted
+        for c in chunks:
+            data = c if isinstance(c, bytes) else _corrupt(_GOOD[c[0]], c[1])
+            sitl.transport.inject(data, ("127.0.0.1", 1234), datagram)
+        _pump(sitl, 5.0)
+        sitl._receive(6.0, False)  # idle flush
+        for frame, peer in sitl.rx.pop_due(6.0):
+            sitl._handle(frame, peer, 6.0)
+        if sitl is _SITL_KEYED:
+            # a corrupted signed command may keep a valid CRC only if its signature/header bytes changed
+            # and then its signature or timestamp check fails - or it is an untouched genuine frame
+            assert sitl.stats.commands_accepted - accepted <= sum(
+                1 for c in chunks if not isinstance(c, bytes) and c[0] == 0)
+
+
+_GS = GroundStation(FlyConfig(PARAMS, scenario=None), FakeTransport(), controller=None)
+_GS_KEYED = GroundStation(FlyConfig(PARAMS, scenario=None, key=KEY), FakeTransport(), controller=None)
+_TELEM = [Encoder(1, 1, KEY).attitude(1.0, np.ones(3), np.ones(3)), Encoder(1, 1).local_position_ned(1.0, 1.0, 0.0),
+          Encoder(1, 1).sys_status(11.1), Encoder(1, 1).timesync(5, 6), Encoder(1, 1).statustext("FAILSAFE entry"),
+          Encoder(1, 1).param_value("RATE_RLL_P", 1.0, 0, 10), Encoder(1, 1).heartbeat(True, 5)]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.one_of(st.binary(max_size=300),
+                          st.tuples(st.sampled_from(range(len(_TELEM))),
+                                    st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=4))),
+                max_size=12),
+       st.booleans())
+def test_ground_station_survives_random_and_corrupted_streams(chunks, datagram):
+    for gs in (_GS, _GS_KEYED):
+        for c in chunks:
+            data = c if isinstance(c, bytes) else _corrupt(_TELEM[c[0]], c[1])
+            gs.transport.inject(data, ("127.0.0.1", 14550), datagram)
+        before = gs.telemetry.attitude_count
+        gs._receive()
+        if gs is _GS_KEYED:  # only the genuine signed ATTITUDE can refresh a keyed station's attitude
+            assert gs.telemetry.attitude_count - before <= sum(
+                1 for c in chunks if not isinstance(c, bytes) and c[0] == 0)
