@@ -2,7 +2,7 @@
 
 The angle loop runs here at the outer rate and sends desired body rates; the rate loop runs on the
 flight controller at 200 Hz with :attr:`PidController.inner_rate_gains` (``sim.kernel.inner_loop``, the
-same discrete law as :class:`DiscretePid`). Gains are per sample (DESIGN.md): ``u = kp e + ki sum(e) +
+same compiled :func:`pid_law`). Gains are per sample (DESIGN.md): ``u = kp e + ki sum(e) +
 kd (e_k - e_{k-1})``, radians in, rad/s out, anti-windup by conditional integration plus a clamp,
 derivative low-pass filtered and taken on the measurement (no kick on setpoint steps).
 
@@ -15,14 +15,48 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ..params import Params, PidGains
 from .base import Command, CommandMode, ControllerStats, Measurement
 
 
+@numba.njit(cache=True)
+def pid_law(state, e, y, kp, ki, kd, lim, ilim, dalpha, dmeas):
+    """One sample of the discrete per-sample PID; mutates ``state`` = [integral, prev, d_filtered, started].
+
+    ``u = kp e + I + D`` with ``I += ki e`` only while the output is not saturated in the error's
+    direction (conditional integration) and clamped to +-``ilim``; ``D`` is ``kd`` times the change of
+    ``-y`` (derivative on measurement, ``dmeas`` true) or of ``e``, through a first-order filter with
+    gain ``dalpha``; the output is clamped to +-``lim``. The flight controller's 200 Hz rate loop
+    (``sim.kernel.inner_loop``) and the PC-side angle loop both call this one function.
+    """
+    sig = -y if dmeas else e
+    if state[3] < 0.5:
+        state[1] = sig
+        state[3] = 1.0
+    state[2] += dalpha * (kd * (sig - state[1]) - state[2])
+    state[1] = sig
+    p = kp * e
+    u = p + state[0] + state[2]
+    if not ((u >= lim and e > 0.0) or (u <= -lim and e < 0.0)):
+        state[0] = min(max(state[0] + ki * e, -ilim), ilim)
+        u = p + state[0] + state[2]
+    return min(max(u, -lim), lim)
+
+
+@numba.njit(cache=True)
+def pid3(states, gains, lim, ilim, dalpha, dmeas, e0, e1, e2, y0, y1, y2):
+    """:func:`pid_law` on three axes at once (one compiled call per cycle instead of three)."""
+    u0 = pid_law(states[0], e0, y0, gains[0, 0], gains[0, 1], gains[0, 2], lim, ilim, dalpha, dmeas)
+    u1 = pid_law(states[1], e1, y1, gains[1, 0], gains[1, 1], gains[1, 2], lim, ilim, dalpha, dmeas)
+    u2 = pid_law(states[2], e2, y2, gains[2, 0], gains[2, 1], gains[2, 2], lim, ilim, dalpha, dmeas)
+    return u0, u1, u2
+
+
 class DiscretePid:
-    """One axis of a discrete per-sample PID with anti-windup, output limit and filtered derivative."""
+    """One axis of :func:`pid_law` with its state (for scripts and tests)."""
 
     def __init__(self, gains: PidGains, *, output_limit: float, integral_limit: float,
                  derivative_alpha: float = 1.0, derivative_on_measurement: bool = True) -> None:
@@ -31,30 +65,21 @@ class DiscretePid:
         self.integral_limit = integral_limit
         self.derivative_alpha = derivative_alpha
         self.derivative_on_measurement = derivative_on_measurement
-        self.reset()
+        self.state = np.zeros(4)
 
     def reset(self) -> None:
-        self.integral = 0.0
-        self.prev = None
-        self.d_filtered = 0.0
+        self.state[:] = 0.0
+
+    @property
+    def integral(self) -> float:
+        return float(self.state[0])
 
     def update(self, setpoint: float, measured: float, error: float | None = None) -> float:
         """One sample. ``error`` overrides ``setpoint - measured`` (e.g. for a wrapped yaw error)."""
-        g = self.gains
         e = setpoint - measured if error is None else error
-        sig = -measured if self.derivative_on_measurement else e
-        prev = sig if self.prev is None else self.prev
-        self.prev = sig
-        d = self.d_filtered = self.d_filtered + self.derivative_alpha * (g.kd * (sig - prev) - self.d_filtered)
-        lim = self.output_limit
-        p = g.kp * e
-        u = p + self.integral + d
-        if not ((u >= lim and e > 0.0) or (u <= -lim and e < 0.0)):
-            i = self.integral + g.ki * e
-            ilim = self.integral_limit
-            self.integral = ilim if i > ilim else (-ilim if i < -ilim else i)
-            u = p + self.integral + d
-        return lim if u > lim else (-lim if u < -lim else u)
+        g = self.gains
+        return pid_law(self.state, e, measured, g.kp, g.ki, g.kd, self.output_limit, self.integral_limit,
+                       self.derivative_alpha, self.derivative_on_measurement)
 
 
 def wrap_angle(a: float) -> float:
@@ -107,16 +132,15 @@ class PidController:
         self.inner_rate_gains = pid.rate_gains
         fc = pid.derivative_filter_hz
         alpha = 1.0 - math.exp(-2 * math.pi * fc / params.timing.outer_rate_hz) if fc > 0 else 1.0
-        self.axes = [DiscretePid(g, output_limit=pid.rate_limit_rad_s, integral_limit=pid.angle_integral_limit,
-                                 derivative_alpha=alpha, derivative_on_measurement=pid.derivative_on_measurement)
-                     for g in pid.angle_gains]
+        self._gains = np.array([[g.kp, g.ki, g.kd] for g in pid.angle_gains])
+        self._law = (pid.rate_limit_rad_s, pid.angle_integral_limit, alpha, pid.derivative_on_measurement)
+        self._states = np.zeros((3, 4))
         self.altitude = AltitudeHold(params)
         self.stats = ControllerStats()
         self._last = Command(CommandMode.RATES, np.zeros(3), params.vehicle.hover_thrust_n)
 
     def reset(self) -> None:
-        for a in self.axes:
-            a.reset()
+        self._states[:] = 0.0
         self.altitude.reset()
         self.stats = ControllerStats()
         self._last = Command(CommandMode.RATES, np.zeros(3), self.params.vehicle.hover_thrust_n)
@@ -132,9 +156,8 @@ class PidController:
             return self._last
         e0, e1, e2 = measurement.euler_rad.tolist()
         _, ref_roll, ref_pitch, ref_yaw = reference.tolist()
-        r0 = self.axes[0].update(ref_roll, e0)
-        r1 = self.axes[1].update(ref_pitch, e1)
-        r2 = self.axes[2].update(ref_yaw, e2, error=wrap_angle(ref_yaw - e2))
+        r0, r1, r2 = pid3(self._states, self._gains, *self._law, ref_roll - e0, ref_pitch - e1,
+                          wrap_angle(ref_yaw - e2), e0, e1, e2)
         thrust = self.altitude.update(reference[0], measurement)
         self._last = Command(CommandMode.RATES, np.array([r0, r1, r2]), thrust)
         return self._last

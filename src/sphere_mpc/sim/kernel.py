@@ -21,6 +21,7 @@ import math
 import numba
 import numpy as np
 
+from ..control.pid import pid_law
 from ..model.plant import (
     N_STATE,
     P_ARM,
@@ -54,17 +55,14 @@ F_LOG_DIV = 33
 F_LEN = 40
 
 # ---- flight-controller state vector S --------------------------------------------------------------
-S_I = 0  # 3 integrators (N m)
-S_PREV = 3  # 3 previous measured rate (or error)
-S_D = 6  # 3 filtered derivative terms
-S_TORQUE = 9  # 3 last torque command
-S_DUTY = 12  # 4 ESC duty
-S_MEAS = 16  # 9 filtered: roll, pitch, yaw, p, q, r, z, vz, voltage
-S_SETPOINT = 25  # 5: mode, s0, s1, s2, thrust
-S_N_CMDS = 30  # commands delivered so far
-S_T_LAST_CMD = 31  # arrival time of the last delivered command
-S_PID_INIT = 32
-S_BIAS = 33  # 3 gyro bias (rad/s)
+S_PID = 0  # 3 x 4: per axis [integral N m, previous D signal, filtered D, started] (control.pid.pid_law)
+S_TORQUE = 12  # 3 last torque command
+S_DUTY = 15  # 4 ESC duty
+S_MEAS = 19  # 9 filtered: roll, pitch, yaw, p, q, r, z, vz, voltage
+S_SETPOINT = 28  # 5: mode, s0, s1, s2, thrust
+S_N_CMDS = 33  # commands delivered so far
+S_T_LAST_CMD = 34  # arrival time of the last delivered command
+S_BIAS = 35  # 3 gyro bias (rad/s)
 S_LEN = 40
 
 # ---- counters C (int64) ------------------------------------------------------------------------------
@@ -159,32 +157,12 @@ def inner_loop(P, F, S, tau, f):
     ``tau`` (3) and ``f`` (4) are scratch arrays."""
     mode = S[S_SETPOINT]
     if mode < 0.5:  # RATES
-        first = S[S_PID_INIT] < 0.5
+        dalpha, dmeas, ilim = F[F_DALPHA], F[F_DMEAS] > 0.5, F[F_ILIM]
         for i in range(3):
-            kp = F[F_GAINS + 3 * i]
-            ki = F[F_GAINS + 3 * i + 1]
-            kd = F[F_GAINS + 3 * i + 2]
             y = S[S_MEAS + 3 + i]
-            e = S[S_SETPOINT + 1 + i] - y
-            if F[F_DMEAS] > 0.5:
-                sig = -y
-            else:
-                sig = e
-            if first:
-                S[S_PREV + i] = sig
-            d_raw = kd * (sig - S[S_PREV + i])
-            S[S_PREV + i] = sig
-            S[S_D + i] += F[F_DALPHA] * (d_raw - S[S_D + i])
-            lim = F[F_TORQUE_LIM + i]
-            u = kp * e + S[S_I + i] + S[S_D + i]
-            # anti-windup: integrate only when the output is not saturated in the error's direction
-            if not ((u >= lim and e > 0.0) or (u <= -lim and e < 0.0)):
-                S[S_I + i] += ki * e
-                ilim = F[F_ILIM]
-                S[S_I + i] = min(max(S[S_I + i], -ilim), ilim)
-            u = kp * e + S[S_I + i] + S[S_D + i]
-            tau[i] = min(max(u, -lim), lim)
-        S[S_PID_INIT] = 1.0
+            g = F_GAINS + 3 * i
+            tau[i] = pid_law(S[S_PID + 4 * i:S_PID + 4 * i + 4], S[S_SETPOINT + 1 + i] - y, y, F[g], F[g + 1],
+                             F[g + 2], F[F_TORQUE_LIM + i], ilim, dalpha, dmeas)
     else:  # TORQUES: straight to the mixer
         for i in range(3):
             tau[i] = S[S_SETPOINT + 1 + i]
