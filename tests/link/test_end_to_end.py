@@ -1,0 +1,192 @@
+"""Real-time flights over 127.0.0.1 UDP and over a pty serial pair: SITL thread + ground station.
+
+Truth is the SITL's plant state (``sim.true_euler``), not what the ground station was told.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from linkhelpers import start_sitl, stop_sitl
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sphere_mpc.control import make_controller
+from sphere_mpc.link.ground import ConnectError, FlyConfig, GroundStation
+from sphere_mpc.link.sitl import SitlConfig
+from sphere_mpc.link.transport import SerialTransport, UdpTransport
+from sphere_mpc.params import load_params
+from sphere_mpc.sim.scenarios import Scenario
+
+PARAMS = load_params()
+KEY = bytes(range(7, 39))
+
+
+def _udp_pair(**sitl_kw):
+    server = UdpTransport(("127.0.0.1", 0))
+    sitl, th = start_sitl(SitlConfig(PARAMS, **sitl_kw), server)
+    client = UdpTransport(remote=server.local_address)
+    return sitl, th, client
+
+
+def _fly(transport, controller, angle_deg=30.0, duration_s=3.0, key=None, log_dir=None):
+    sc = Scenario(kind="step", axis="roll", angle_deg=angle_deg, duration_s=duration_s)
+    gs = GroundStation(FlyConfig(PARAMS, sc, key=key, log_dir=log_dir), transport,
+                       make_controller(controller, PARAMS))
+    gs.connect()
+    return gs, gs.fly()
+
+
+def _assert_converged(sitl, result, angle_deg, tol_deg=1.5):
+    true_roll_deg = math.degrees(sitl.sim.true_euler()[0])
+    assert abs(true_roll_deg - angle_deg) < tol_deg, true_roll_deg
+    assert abs(result["final_error_deg"]) < tol_deg
+    assert result["stop_reason"] == "completed"
+    assert result["msgs_received"] > 0 and result["msgs_sent"] >= result["cycles"]
+
+
+def test_udp_pid_step_converges_with_timing_and_link_figures(tmp_path):
+    sitl, th, client = _udp_pair(log_dir=tmp_path / "sitl")
+    try:
+        gs, res = _fly(client, "pid", duration_s=3.0, log_dir=tmp_path / "fly")
+        _assert_converged(sitl, res, 30.0)
+        assert sitl.stats.commands_accepted >= res["cycles"] - 5
+        for k in ("period_jitter_ms_p50", "period_jitter_ms_p99", "deadline_misses", "solve_time_us_p99",
+                  "link_rtt_ms_median", "msgs_sent", "msgs_received", "msgs_dropped", "overshoot_deg"):
+            assert res[k] is not None, k
+        assert 0 < res["link_rtt_ms_median"] < 100
+        # the vehicle flew the PID's rate gains, set over PARAM_SET
+        assert sitl.rate_gains[0].kp == pytest.approx(PARAMS.pid.rate_gains[0].kp, rel=1e-6)
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
+    rows = (tmp_path / "fly" / "fly-timeseries.csv").read_text().splitlines()
+    assert len(rows) == res["cycles"] + 1
+    assert (tmp_path / "sitl" / "sitl-events.csv").read_text().count("ACTIVE") == 1
+
+
+def test_pty_serial_mpc_pid_step_converges(pty_cable):
+    server = SerialTransport(pty_cable.a, 460800)
+    sitl, th = start_sitl(SitlConfig(PARAMS), server)
+    client = SerialTransport(pty_cable.b, 460800)
+    try:
+        _, res = _fly(client, "mpc-pid", duration_s=3.0)
+        _assert_converged(sitl, res, 30.0)
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["pid", "mpc-pid"])
+@pytest.mark.parametrize("link", ["udp", "serial"])
+def test_step_converges_both_controllers_both_links(controller, link, pty_cable):
+    if link == "udp":
+        sitl, th, client = _udp_pair()
+    else:
+        sitl, th = start_sitl(SitlConfig(PARAMS), SerialTransport(pty_cable.a, 921600))
+        client = SerialTransport(pty_cable.b, 921600)
+    try:
+        _, res = _fly(client, controller, duration_s=5.0)
+        _assert_converged(sitl, res, 30.0, tol_deg=1.0)
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
+
+
+def test_stopping_the_ground_station_engages_failsafe_within_timeout_plus_a_period():
+    timeout_s = 0.5
+    sitl, th, client = _udp_pair(failsafe_timeout_s=timeout_s)
+    try:
+        sc = Scenario(kind="step", axis="roll", angle_deg=20.0, duration_s=30.0)
+        gs = GroundStation(FlyConfig(PARAMS, sc), client, make_controller("pid", PARAMS))
+        gs.connect()
+        import threading
+
+        t = threading.Thread(target=gs.fly, daemon=True)
+        t.start()
+        time.sleep(1.5)
+        gs.stop()
+        t.join(timeout=5)
+        deadline = time.monotonic() + 3.0
+        while sitl.stats.failsafe_entries == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert sitl.stats.failsafe_entries == 1
+        gap = sitl.failsafe_entry_times_s[0] - sitl.last_command_s
+        period = 1.0 / PARAMS.timing.outer_rate_hz
+        assert timeout_s < gap <= timeout_s + period + 0.02  # 20 ms: scheduling margin on a loaded machine
+        time.sleep(1.0)
+        assert abs(math.degrees(sitl.sim.true_euler()[0])) < 5.0  # levelled from 20 deg
+        assert sitl.mode == "failsafe"
+        # commands return: the vehicle recovers
+        gs2 = GroundStation(FlyConfig(PARAMS, Scenario(kind="hover", duration_s=0.5)), client,
+                            make_controller("pid", PARAMS))
+        gs2.connect()
+        gs2.fly()
+        assert sitl.stats.failsafe_exits == 1 and sitl.mode == "active"
+        assert any(t.startswith("FAILSAFE exit") for t in gs2.vehicle_texts)  # the ground side hears it
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
+
+
+def test_keyed_sitl_ignores_plain_pymavlink_client_and_replays():
+    sitl, th, keyed = _udp_pair(key=KEY)
+    plain = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plain.bind(("127.0.0.1", 0))
+    target = sitl.transport.local_address
+    try:
+        mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)  # plain pymavlink, no key
+        roll0 = sitl.sim.true_euler()[0]
+        for _ in range(50):
+            msg = mav.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], 3.0, 0.0, 0.0, 0.5)
+            plain.sendto(msg.pack(mav), target)
+            time.sleep(0.01)
+        time.sleep(0.2)
+        assert sitl.stats.commands_accepted == 0
+        assert sitl.stats.commands_rejected_unsigned == 50
+        assert sitl.mode == "standby"
+        assert abs(sitl.sim.true_euler()[0] - roll0) < math.radians(2.0)  # 3 rad/s for 0.5 s would be 86 deg
+        # an unkeyed ground station cannot even start a flight
+        unkeyed = UdpTransport(remote=target)
+        with pytest.raises(ConnectError, match="did not acknowledge"):
+            sc = Scenario(kind="hover", duration_s=1.0)
+            GroundStation(FlyConfig(PARAMS, sc, connect_timeout_s=1.0), unkeyed,
+                          make_controller("pid", PARAMS)).connect()
+        unkeyed.close()
+        # a signed command is accepted once; its replays are counted and ignored
+        from sphere_mpc.control.base import Command, CommandMode
+        from sphere_mpc.link.wire import Encoder
+
+        raw = Encoder(255, 190, KEY, link_id=4).set_attitude_target(
+            0.0, Command(CommandMode.RATES, np.zeros(3), PARAMS.vehicle.hover_thrust_n), 9.5)
+        plain.sendto(raw, target)
+        time.sleep(0.1)
+        assert sitl.stats.commands_accepted == 1
+        for _ in range(20):
+            plain.sendto(raw, target)
+            time.sleep(0.005)
+        time.sleep(0.1)
+        assert sitl.stats.commands_accepted == 1 and sitl.stats.commands_rejected_replay == 20
+    finally:
+        stop_sitl(sitl, th)
+        keyed.close()
+        plain.close()
+
+
+@pytest.mark.slow
+def test_keyed_flight_with_latency_and_loss_predicts_through_gaps():
+    sitl, th, client = _udp_pair(key=KEY, latency_s=0.01, loss_probability=0.05, seed=3)
+    try:
+        _, res = _fly(client, "mpc-pid", angle_deg=20.0, duration_s=4.0, key=KEY)
+        assert res["stop_reason"] == "completed"
+        assert res["msgs_dropped"] > 0
+        assert res["link_rtt_ms_median"] >= 20.0  # 10 ms each way
+        assert res["input_delay_ms"] == pytest.approx(res["link_rtt_ms_median"] / 2, rel=0.3)
+        assert abs(math.degrees(sitl.sim.true_euler()[0]) - 20.0) < 3.0
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
