@@ -5,7 +5,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench clean
+# numba caches compiled kernels per source file but does not notice edits to the files they call into:
+# drop the caches whenever any numba module changes (fresh clones and CI have none).
+NUMBA_SRC := src/sphere_mpc/model/plant.py src/sphere_mpc/control/pid.py src/sphere_mpc/sim/kernel.py
+NUMBA_HASH := $(shell cat $(NUMBA_SRC) 2>/dev/null | cksum | cut -d' ' -f1)
+
+.PHONY: demo test lint bench clean numba-cache
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -14,16 +19,20 @@ $(STAMP): pyproject.toml
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
-demo: $(STAMP)
+numba-cache: $(STAMP)
+	@if [ "$$(cat $(VENV)/.numba-hash 2>/dev/null)" != "$(NUMBA_HASH)" ]; then \
+		find src -name '*.nbi' -delete; find src -name '*.nbc' -delete; echo $(NUMBA_HASH) > $(VENV)/.numba-hash; fi
+
+demo: $(STAMP) numba-cache
 	$(BIN)/sphere-mpc demo --out out/demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 
-test: $(STAMP) lint
+test: $(STAMP) numba-cache lint
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(STAMP) numba-cache
 	$(BIN)/sphere-mpc bench
 
 clean:

@@ -40,8 +40,9 @@ P_DRAG_LIN, P_DRAG_QUAD, P_ROT_LIN, P_ROT_QUAD, P_COP, P_G = range(11, 17)
 P_WMIN, P_WMAX = 17, 18
 P_ESC_A0, P_ESC_AW, P_ESC_AV, P_DUTY_MIN, P_DUTY_MAX = range(19, 24)
 P_BAT_CAP_AH, P_BAT_R0, P_BAT_R1, P_BAT_C1, P_BAT_EFF, P_BAT_IDEAL, P_BAT_V_IDEAL, P_BAT_CELLS = range(24, 32)
-P_OCV_N = 32
-P_OCV0 = 33  # then n soc breakpoints, then n per-cell voltages
+P_INV_MASS, P_INV_JX, P_INV_JY, P_INV_JZ, P_INV_TAU_M = range(32, 37)  # reciprocals: no division per call
+P_OCV_N = 37
+P_OCV0 = 38  # then n soc breakpoints, then n per-cell voltages
 N_STATE = 19
 X_POS, X_VEL, X_QUAT, X_RATE, X_ROTOR, X_SOC, X_VRC = 0, 3, 6, 10, 13, 17, 18
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
@@ -86,6 +87,9 @@ def pack_params(params: Params, *, mass_scale: float = 1.0, drag_scale: float = 
     p[P_BAT_IDEAL] = 1.0 if b.ideal else 0.0
     p[P_BAT_V_IDEAL] = b.open_circuit_v(b.soc_initial)
     p[P_BAT_CELLS] = b.cells
+    p[P_INV_MASS] = 1.0 / p[P_MASS]
+    p[P_INV_JX], p[P_INV_JY], p[P_INV_JZ] = 1.0 / p[P_JX], 1.0 / p[P_JY], 1.0 / p[P_JZ]
+    p[P_INV_TAU_M] = 1.0 / p[P_TAU_M]
     p[P_OCV_N] = n
     p[P_OCV0:P_OCV0 + n] = b.ocv_soc
     p[P_OCV0 + n:P_OCV0 + 2 * n] = b.ocv_cell_v
@@ -160,13 +164,16 @@ def duty_from_rotor_speed(P, w_rad_s, voltage_v):
 def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
     """Write dx/dt of state ``x`` into ``dx``. All arrays float64; see the module docstring."""
     v_bat, i_bat = battery_terminal(P, x)
-    derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx)
+    w_ss = np.empty(4)
+    for i in range(4):
+        w_ss[i] = rotor_speed_from_duty(P, duty[i], v_bat)
+    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx)
 
 
 @numba.njit(cache=True, fastmath=True)
-def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
-    """:func:`derivative` with the battery's terminal voltage and current given (held over a step)."""
-    m = P[P_MASS]
+def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx):
+    """:func:`derivative` with the rotors' steady speeds ``w_ss`` (from duty and voltage) and the battery
+    current given: both held over one integration step."""
     ct = P[P_CT]
     cm = P[P_CM]
     d = P[P_ARM]
@@ -175,28 +182,22 @@ def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
     p, q, r = x[10], x[11], x[12]
 
     # rotors: motor lag toward the speed the ESC duty gives at the present terminal voltage
-    inv_tau = 1.0 / P[P_TAU_M]
-    f1 = f2 = f3 = f4 = 0.0
-    h = 0.0  # rotor angular momentum about body z / J_r
-    hdot = 0.0
-    yaw_drag = 0.0
-    for i in range(4):
-        w = x[X_ROTOR + i]
-        wdot = (rotor_speed_from_duty(P, duty[i], v_bat) - w) * inv_tau
-        dx[X_ROTOR + i] = wdot
-        s = -1.0 if (i == 0 or i == 2) else 1.0
-        h += s * w
-        hdot += s * wdot
-        yaw_drag += -s * cm * w * w
-        f = ct * w * w
-        if i == 0:
-            f1 = f
-        elif i == 1:
-            f2 = f
-        elif i == 2:
-            f3 = f
-        else:
-            f4 = f
+    inv_tau = P[P_INV_TAU_M]
+    w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
+    d1 = (w_ss[0] - w1) * inv_tau
+    d2 = (w_ss[1] - w2) * inv_tau
+    d3 = (w_ss[2] - w3) * inv_tau
+    d4 = (w_ss[3] - w4) * inv_tau
+    dx[13] = d1
+    dx[14] = d2
+    dx[15] = d3
+    dx[16] = d4
+    # spin signs s = (-1, +1, -1, +1): rotor momentum h = sum s_i w_i, drag reaction -s_i C_M w_i^2
+    h = -w1 + w2 - w3 + w4
+    hdot = -d1 + d2 - d3 + d4
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    yaw_drag = cm * (s1 - s2 + s3 - s4)
+    f1, f2, f3, f4 = ct * s1, ct * s2, ct * s3, ct * s4
     thrust = f1 + f2 + f3 + f4
 
     # rotation matrix body -> world
@@ -221,9 +222,10 @@ def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
     dx[0] = x[3]
     dx[1] = x[4]
     dx[2] = x[5]
-    dx[3] = (r02 * thrust + fdx + f_ext[0]) / m
-    dx[4] = (r12 * thrust + fdy + f_ext[1]) / m
-    dx[5] = (r22 * thrust + fdz + f_ext[2]) / m - P[P_G]
+    im = P[P_INV_MASS]
+    dx[3] = (r02 * thrust + fdx + f_ext[0]) * im
+    dx[4] = (r12 * thrust + fdy + f_ext[1]) * im
+    dx[5] = (r22 * thrust + fdz + f_ext[2]) * im - P[P_G]
 
     # drag force in body frame, acting at the centre of pressure (0, 0, cop): torque = r x F
     fbx = r00 * fdx + r10 * fdy + r20 * fdz
@@ -238,9 +240,9 @@ def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
     tx = d * (f3 - f1) - q * hz + tdx - (rl + rq * abs(p)) * p + tau_ext[0]
     ty = d * (f4 - f2) + p * hz + tdy - (rl + rq * abs(q)) * q + tau_ext[1]
     tz = yaw_drag - jr * hdot - (rl + rq * abs(r)) * r + tau_ext[2]
-    dx[10] = (tx - (q * jz * r - r * jy * q)) / jx
-    dx[11] = (ty - (r * jx * p - p * jz * r)) / jy
-    dx[12] = (tz - (p * jy * q - q * jx * p)) / jz
+    dx[10] = (tx - (q * jz * r - r * jy * q)) * P[P_INV_JX]
+    dx[11] = (ty - (r * jx * p - p * jz * r)) * P[P_INV_JY]
+    dx[12] = (tz - (p * jy * q - q * jx * p)) * P[P_INV_JZ]
 
     # quaternion kinematics q' = q (x) [0, w] / 2
     dx[6] = 0.5 * (-qx * p - qy * q - qz * r)
@@ -259,7 +261,7 @@ def derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, dx):
 
 @numba.njit(cache=True, fastmath=True)
 def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
-    """Advance ``x`` in place by one classical RK4 step of ``dt`` seconds; ``work`` is (5, 19) scratch.
+    """Advance ``x`` in place by one classical RK4 step of ``dt`` seconds; ``work`` is (6, 19) scratch.
 
     Inputs are held over the step (zero-order hold, as the ESC does), and so is the battery's terminal
     voltage and current (evaluated at the step's start: the pack's voltage moves by microvolts per
@@ -269,16 +271,19 @@ def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
     n = x.shape[0]
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     v_bat, i_bat = battery_terminal(P, x)
-    derivative_at_voltage(P, x, duty, f_ext, tau_ext, wind, v_bat, i_bat, k1)
+    w_ss = work[5, :4]
+    for i in range(4):
+        w_ss[i] = rotor_speed_from_duty(P, duty[i], v_bat)
+    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, k1)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k1[i]
-    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k2)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k2)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k2[i]
-    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k3)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k3)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
-    derivative_at_voltage(P, xt, duty, f_ext, tau_ext, wind, v_bat, i_bat, k4)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k4)
     for i in range(n):
         x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
@@ -341,7 +346,7 @@ class Plant:
     def __init__(self, params: Params, *, mass_scale: float = 1.0, drag_scale: float = 1.0) -> None:
         self.params = params
         self.P = pack_params(params, mass_scale=mass_scale, drag_scale=drag_scale)
-        self._work = np.zeros((5, N_STATE))
+        self._work = np.zeros((6, N_STATE))
         self._zero3 = np.zeros(3)
 
     def derivative(self, x, duty, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:

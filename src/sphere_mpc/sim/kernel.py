@@ -204,7 +204,7 @@ def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
     xi = np.empty(N_STATE)
     tau = np.empty(3)
     fr = np.empty(4)
-    work = np.empty((5, N_STATE))
+    work = np.empty((6, N_STATE))
     f_ext = np.zeros(3)
     tau_ext = np.zeros(3)
     wnd = np.zeros(3)
