@@ -85,7 +85,15 @@ def start_sitl(config, transport):
     from sphere_mpc.link.sitl import SitlFlightController
 
     sitl = SitlFlightController(config, transport)
-    th = threading.Thread(target=sitl.run, daemon=True)
+    sitl.thread_error = None
+
+    def target():
+        try:
+            sitl.run()
+        except Exception as exc:  # noqa: BLE001 - recorded for the test to inspect (e.g. a closed port)
+            sitl.thread_error = exc
+
+    th = threading.Thread(target=target, daemon=True)
     th.start()
     return sitl, th
 
