@@ -24,6 +24,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.linear import zoh
 
+_ONE = np.ones(1)
+
 
 class SegmentPropagator:
     """Exact propagation of ``dx/dt = A_c x + B_c u + w_c`` over pieces of constant input.
@@ -37,6 +39,7 @@ class SegmentPropagator:
         self.b_c = np.asarray(b_c, dtype=float)
         self.w_c = np.asarray(w_c, dtype=float)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._stacked: dict[tuple[int, ...], np.ndarray] = {}
 
     def discrete(self, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A_h, B_h, c_h)`` of the exact ZOH over ``h_s`` seconds."""
@@ -48,6 +51,30 @@ class SegmentPropagator:
                 self._cache.clear()
             self._cache[key] = d
         return d
+
+    def stacked(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
+        """``L (8, 8 + 4 m + 1)`` with ``x_end = L [x; u_1; ...; u_m; 1]`` over pieces of these lengths (ns)."""
+        mat = self._stacked.get(lengths_ns)
+        if mat is None:
+            n, m = self.b_c.shape
+            k = len(lengths_ns)
+            mat = np.zeros((n, n + m * k + 1))
+            phi = np.eye(n)
+            const = np.zeros(n)
+            cols = []
+            for h_ns in reversed(lengths_ns):  # from the last piece backwards
+                a, b, c = self.discrete(h_ns * 1e-9)
+                cols.append(phi @ b)
+                const += phi @ c
+                phi = phi @ a
+            mat[:, :n] = phi
+            for j, col in enumerate(reversed(cols)):
+                mat[:, n + m * j:n + m * (j + 1)] = col
+            mat[:, -1] = const
+            if len(self._stacked) > 256:
+                self._stacked.clear()
+            self._stacked[lengths_ns] = mat
+        return mat
 
     def step(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
         """State after ``h_s`` seconds of constant input ``u`` from ``x``, shape (8,)."""
@@ -119,15 +146,25 @@ class InputDelayPredictor:
         out.append((t_to_s - t, u))
         return out
 
-    def prune(self, t_now_s: float) -> None:
-        """Drop commands no longer needed (superseded before ``t_now_s - 1 s``)."""
-        horizon = t_now_s - 1.0
-        while len(self._buf) >= 2 and self._buf[1][0] + self.delay_s <= horizon:
-            self._buf.popleft()
+    def prune(self, t_now_s: float, keep_s: float = 0.1) -> None:
+        """Drop commands superseded (by a later one in effect) before ``t_now_s - keep_s``.
+
+        The controller predicts from measurements at most a few cycles old, so 0.1 s of history is plenty.
+        """
+        horizon = t_now_s - keep_s
+        buf = self._buf
+        while len(buf) >= 2 and buf[1][0] + self.delay_s <= horizon:
+            buf.popleft()
 
     def predict(self, propagator: SegmentPropagator, x: np.ndarray, t_from_s: float, t_to_s: float
                 ) -> np.ndarray:
-        """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent."""
-        for h, u in self.segments(t_from_s, t_to_s):
-            x = propagator.step(x, u, h)
-        return x
+        """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent.
+
+        One product with the propagator's stacked matrix for this pattern of piece lengths (cached).
+        """
+        segs = self.segments(t_from_s, t_to_s)
+        if not segs:
+            return x
+        key = tuple([int(round(h * 1e9)) for h, _ in segs])
+        mat = propagator.stacked(key)
+        return mat.dot(np.concatenate([x, *[u for _, u in segs], _ONE]))

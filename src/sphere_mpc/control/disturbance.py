@@ -65,6 +65,10 @@ class DisturbanceDetector:
         if not self.enabled:
             return np.zeros(N_CHANNELS)
         res = np.asarray(residual, dtype=float)
+        if float(np.abs(res).max()) <= self.threshold:  # quiet cycle (NaN compares False: handled below)
+            self.fired = np.zeros(N_CHANNELS, dtype=bool)
+            self.estimate *= self.decay
+            return self.estimate.copy()
         fire = np.isfinite(res) & (np.abs(res) > self.threshold)
         self.fired = fire
         if fire.any():

@@ -96,17 +96,63 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, dd: np.ndarray, offset: np
     return PredictionMatrices(Tbar=tbar, Sbar=sbar, Sdbar=sdbar, sbar=s_off)
 
 
-@dataclass
 class MpcResult:
-    """One MPC solve: the whole plan, the predicted states, status and timing."""
+    """One MPC solve: the whole plan, the predicted states, status and timing.
 
-    plan: np.ndarray  # (N, 4) wrenches [thrust N, tau_x, tau_y, tau_z N m]
-    states: np.ndarray  # (N, 8) predicted x_1..x_N
-    status: str
-    ok: bool
-    solve_time_s: float
-    iterations: int | None
-    cost: float | None = None
+    ``plan (N, 4)``: wrenches [thrust N, tau_x, tau_y, tau_z N m] for steps 0..N-1; ``states (N, 8)``:
+    predicted x_1..x_N; ``disturbance_states (N, 8)``: the part of ``states`` due to the disturbance
+    term alone (``Sdbar d``). From the fast fixed-model path these are formed on first access only.
+    """
+
+    __slots__ = ("_plan", "_states", "_dstates", "_src", "status", "ok", "solve_time_s", "iterations", "cost")
+
+    def __init__(self, plan: np.ndarray | None, states: np.ndarray | None, status: str, ok: bool,
+                 solve_time_s: float, iterations: int | None, cost: float | None = None,
+                 disturbance_states: np.ndarray | None = None, source: tuple | None = None) -> None:
+        self._plan, self._states, self._dstates, self._src = plan, states, disturbance_states, source
+        self.status, self.ok, self.solve_time_s, self.iterations, self.cost = (status, ok, solve_time_s,
+                                                                            iterations, cost)
+
+    @property
+    def plan(self) -> np.ndarray:
+        if self._plan is None:
+            mpc, w, _ = self._src
+            self._plan = w.reshape(mpc.horizon, N_INPUTS) @ mpc._mt
+        return self._plan
+
+    @property
+    def states(self) -> np.ndarray:
+        if self._states is None:
+            mpc, w, z = self._src
+            self._states = (mpc._state_z @ z + mpc._fixed["S"] @ w).reshape(mpc.horizon, N_STATES)
+        return self._states
+
+    @property
+    def disturbance_states(self) -> np.ndarray:
+        if self._dstates is None:
+            if self._src is None:
+                return np.zeros_like(self.states)
+            mpc, _, z = self._src
+            self._dstates = (mpc._fixed["Sd"] @ z[12:16]).reshape(mpc.horizon, N_STATES)
+        return self._dstates
+
+    def first_input(self) -> np.ndarray:
+        """``plan[0]`` (4,)."""
+        if self._plan is None and self._src is not None:
+            mpc, w, _ = self._src
+            return mpc.M.dot(w[:N_INPUTS])
+        return self.plan[0].copy()
+
+    def rates_at(self, k: int, include_disturbance: bool = True) -> np.ndarray:
+        """Predicted body rates [p, q, r] at x_{k+1} (3,), optionally without the disturbance term."""
+        if self._states is None and self._src is not None:
+            mpc, w, z = self._src
+            rz, rz_nd, rs = mpc._rate_blocks(k)
+            return (rz if include_disturbance else rz_nd).dot(z) + rs.dot(w)
+        r = self.states[k, 5:8].copy()
+        if not include_disturbance and self._dstates is not None:
+            r -= self._dstates[k, 5:8]
+        return r
 
 
 class LinearMPC:
@@ -161,6 +207,9 @@ class LinearMPC:
             self._w_stack[-N_OUTPUTS:] = 0.0  # the last stage is weighted by P instead
         self._rw_blk = np.kron(np.eye(self.horizon), self.M.T @ self.R @ self.M)
         self.iter_limit = 1000
+        #: fixed model: if the unconstrained minimiser satisfies the rotor bounds it is the QP's optimum and
+        #: DAQP is skipped for that cycle (exact; ``False`` calls DAQP every cycle)
+        self.unconstrained_shortcut = True
         self._setup_fixed()
 
     # ----- building blocks -------------------------------------------------------------------------
@@ -236,6 +285,20 @@ class LinearMPC:
         self._fixed = t
         self._g_stack = np.hstack([t["Fx"], t["Fr_held"], t["Fd"], t["f0"][:, None]])
         self._z = np.zeros(self._g_stack.shape[1])
+        self._z[16] = 1.0
+        n_x = N_STATES * self.horizon
+        # states = [T 0 Sd sc] [x; r; d; 1] + S w
+        self._state_z = np.hstack([t["T"], np.zeros((n_x, N_OUTPUTS)), t["Sd"], t["sc"][:, None]])
+        self._zero_states = np.zeros(n_x)
+        self._mt = np.ascontiguousarray(self.M.T)
+        self._a_empty = np.zeros((0, N_INPUTS * self.horizon))
+        self._sense0 = np.zeros(N_INPUTS * self.horizon, dtype=np.int32)
+        self._fast = self._state_rows[0].size == 0
+        # exact unconstrained minimiser in rotor-thrust space: w = -H^-1 f = K z
+        self._k_stack = -np.linalg.solve(t["H"], self._g_stack)
+        self._lo_scalar = float(self._f_lo.min())
+        self._hi_scalar = float(self._f_hi.max())
+        self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._solvers: dict[str, daqp.Model] = {}
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -266,6 +329,9 @@ class LinearMPC:
         False and ``status`` says why.
         """
         t0 = time.perf_counter()
+        if (model is None and u_ref is None and self._fast and type(x) is np.ndarray
+                and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)):
+            return self._solve_fast(x, reference, disturbance, t0)
         x = np.asarray(x, dtype=float)
         ref = np.asarray(reference, dtype=float)
         held = ref.shape == (N_OUTPUTS,)
@@ -320,10 +386,63 @@ class LinearMPC:
                                 iterations=int(info.get("iterations", 0)))
         w = np.asarray(w)
         plan = (w.reshape(self.horizon, N_INPUTS)) @ self.M.T
-        states = (t["T"] @ x + t["S"] @ w + t["Sd"] @ dist + t["sc"]).reshape(self.horizon, N_STATES)
+        dstates = t["Sd"] @ dist
+        states = (t["T"] @ x + t["S"] @ w + dstates + t["sc"]).reshape(self.horizon, N_STATES)
         return MpcResult(plan=plan, states=states, status=_DAQP_STATUS.get(flag, str(flag)), ok=True,
                          solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
-                         cost=float(fval))
+                         cost=float(fval), disturbance_states=dstates.reshape(self.horizon, N_STATES))
+
+    def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
+        """Fixed model, held reference, rotor bounds only: one product for f, then DAQP's update/solve."""
+        z = self._z
+        z[:8] = x
+        z[8:12] = ref
+        if dist is None:
+            z[12:16] = 0.0
+        else:
+            z[12:16] = dist
+        if not math.isfinite(z.dot(z)):
+            return self._failed("non-finite input", t0)
+        if self.unconstrained_shortcut:
+            w = self._k_stack.dot(z)  # unconstrained minimiser -H^-1 f
+            if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
+                # feasible, hence the optimum of the convex QP (the first step of any active-set method)
+                return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
+                                 (self, w, z.copy()))
+        f = self._g_stack.dot(z)
+        solver = self._solvers.get("fixed")
+        try:
+            if solver is None:
+                solver = daqp.Model()
+                flag, _ = solver.setup(self._fixed["H"], f, self._a_empty, self._f_hi, self._f_lo, self._sense0)
+                if flag < 0:
+                    return self._failed(f"solver setup failed ({flag})", t0)
+                solver.settings = {"iter_limit": self.iter_limit}
+                self._solvers["fixed"] = solver
+            else:
+                solver.update(f=f)
+            w, fval, flag, info = solver.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
+            self._solvers.pop("fixed", None)
+            return self._failed(f"solver exception: {exc}", t0)
+        if (flag != 1 and flag != 2) or not math.isfinite(w.dot(w)):
+            self._solvers.pop("fixed", None)
+            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
+                                iterations=int(info.get("iterations", 0)))
+        return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
+                         info["iterations"], fval, None, (self, w, z.copy()))
+
+    def _rate_blocks(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows of [T 0 Sd sc] (with and without the Sd columns) and of S for the rates of x_{k+1}."""
+        blk = self._rate_rows.get(k)
+        if blk is None:
+            rows = slice(k * N_STATES + 5, k * N_STATES + 8)
+            rz = np.ascontiguousarray(self._state_z[rows])
+            rz_nd = rz.copy()
+            rz_nd[:, 12:16] = 0.0
+            blk = (rz, rz_nd, np.ascontiguousarray(self._fixed["S"][rows]))
+            self._rate_rows[k] = blk
+        return blk
 
     def _failed(self, why: str, t0: float, iterations: int | None = None) -> MpcResult:
         nan_plan = np.full((self.horizon, N_INPUTS), np.nan)

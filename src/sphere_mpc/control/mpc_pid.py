@@ -80,7 +80,7 @@ class MpcPidController:
         v = params.vehicle
         span = v.rotor_thrust_max_n - v.rotor_thrust_min_n
         k = v.drag_torque_coeff_nm_s2 / v.thrust_coeff_n_s2
-        self._torque_limit = np.array([v.arm_length_m * span, v.arm_length_m * span, 2.0 * k * span])
+        self._torque_limit = (v.arm_length_m * span, v.arm_length_m * span, 2.0 * k * span)
         self.input_delay_s = 0.0
         self.stats = ControllerStats()
         self.reset()
@@ -108,19 +108,18 @@ class MpcPidController:
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
         ref = np.asarray(reference, dtype=float)
-        if why is None and (ref.shape != (4,) or not np.all(np.isfinite(ref))):
+        if why is None and (ref.shape != (4,) or not math.isfinite(ref.dot(ref))):
             why = f"reference not a finite [z, roll, pitch, yaw] (shape {ref.shape})"
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
             return self._last
         t0 = time.perf_counter()
-        x = np.empty(N_STATES)
-        x[0] = measurement.z_m
-        x[1:4] = measurement.euler_rad
-        x[3] = ref[3] + wrap_angle(x[3] - ref[3])  # yaw next to its reference
-        x[4] = measurement.vz_m_s
-        x[5:8] = measurement.rates_rad_s
+        e0, e1, e2 = measurement.euler_rad.tolist()
+        w0, w1, w2 = measurement.rates_rad_s.tolist()
+        yaw_ref = float(ref[3])
+        x = np.array([measurement.z_m, e0, e1, yaw_ref + wrap_angle(e2 - yaw_ref),  # yaw next to its reference
+                      measurement.vz_m_s, w0, w1, w2])
         t_meas = float(measurement.t_s)
         model = None
         u_ref = None
@@ -146,10 +145,10 @@ class MpcPidController:
         res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
         step_time = time.perf_counter() - t0
         if res.ok and step_time > self.params.mpc.max_solve_time_s:
-            res = MpcResult(plan=res.plan, states=res.states, status=f"time-out ({step_time * 1e6:.0f} us)",
-                            ok=False, solve_time_s=res.solve_time_s, iterations=res.iterations)
+            res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
+                            f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
         u0, rates = self._choose(t_s, res)
-        cmd = self._command(u0, rates, x0 if np.all(np.isfinite(x0)) else x)
+        cmd = self._command(u0, rates, x0 if math.isfinite(x0.dot(x0)) else x)
         self.predictor.record(t_s, u0)
         self.predictor.prune(t_s)
         self.stats.solve_times_s.append(time.perf_counter() - t0)
@@ -160,22 +159,30 @@ class MpcPidController:
     def _choose(self, t_s: float, res: MpcResult) -> tuple[np.ndarray, np.ndarray]:
         """(wrench u0 (4,), desired body rates (3,)) from the solve, the shifted previous plan or hover."""
         la = self.lookahead
-        if res.ok and np.all(np.isfinite(res.plan)) and np.all(np.isfinite(res.states)):
-            self._plan, self._plan_t = res, t_s
-            return res.plan[0].copy(), res.states[la - 1, 5:8].copy()
+        if res.ok:
+            u0, rates = res.first_input(), self._tm_rates(res, la - 1)
+            if math.isfinite(u0.dot(u0) + rates.dot(rates)):
+                self._plan, self._plan_t = res, t_s
+                return u0, rates
         self.stats.fallbacks += 1
         if self._plan is not None:
             k = int(math.floor((t_s - self._plan_t) / self.step_s + 1e-9))
             n = self._plan.plan.shape[0]
             if 0 <= k < n:
                 self.stats.log(t_s, f"mpc fallback: {res.status}; previous plan shifted by {k} step(s)")
-                return self._plan.plan[k].copy(), self._plan.states[min(k + la - 1, n - 1), 5:8].copy()
+                return self._plan.plan[k].copy(), self._tm_rates(self._plan, min(k + la - 1, n - 1))
         self.stats.log(t_s, f"mpc fallback: {res.status}; safe hover")
         return self.u_hover.copy(), np.zeros(3)
 
+    @staticmethod
+    def _tm_rates(res: MpcResult, k: int) -> np.ndarray:
+        """eq. 13 Tm: body rates the plan's torques reach at prediction step k + 1 (disturbance term excluded:
+        Tm converts the MPC's inputs; rejecting the actual disturbance is the inner rate loop's job)."""
+        return res.rates_at(k, include_disturbance=False)
+
     def _command(self, u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray) -> Command:
         """Build a finite, in-limit command from the chosen wrench and rates."""
-        if not (np.all(np.isfinite(u0)) and np.all(np.isfinite(rates))):
+        if not math.isfinite(u0.dot(u0) + rates.dot(rates)):
             self.stats.log(0.0 if self._prev_t is None else self._prev_t, "non-finite command replaced by hover")
             u0, rates = self.u_hover.copy(), np.zeros(3)
         if self.relinearize:
@@ -185,9 +192,10 @@ class MpcPidController:
             thrust = tilt_compensate(self.params, float(u0[0]), float(x_at[1]), float(x_at[2]))
         if self.mode == CommandMode.RATES:
             lim = self.params.pid.rate_limit_rad_s
-            sp = np.clip(rates, -lim, lim)
+            r0, r1, r2 = rates.tolist()
+            sp = np.array([min(max(r0, -lim), lim), min(max(r1, -lim), lim), min(max(r2, -lim), lim)])
         else:
-            sp = np.clip(u0[1:4], -self._torque_limit, self._torque_limit)
+            sp = np.array([min(max(float(v), -lim), lim) for v, lim in zip(u0[1:4], self._torque_limit, strict=True)])
         return Command(self.mode, sp, thrust)
 
     def _hover_command(self) -> Command:

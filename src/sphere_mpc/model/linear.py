@@ -201,16 +201,13 @@ def discretize_with_delay(a_c: np.ndarray, b_c: np.ndarray, h_s: float, delay_s:
         x[k+1] = Phi x[k] + Gamma0 u[k-d+1] + Gamma1 u[k-d]
         Gamma0 = int_0^{h-tau'} e^{A_c s} ds B_c,   Gamma1 = e^{A_c (h-tau')} int_0^{tau'} e^{A_c s} ds B_c
 
-    For ``delay = 0``: ``d = 0`` and ``Gamma1 = 0`` (plain ZOH, ``Gamma0 = B``). Returns
-    ``(Phi, Gamma0, Gamma1, d)``.
+    For ``delay = 0``: ``d = 0``, ``tau' = h``, ``Gamma0 = 0`` and ``Gamma1 = B`` (plain ZOH on ``u[k]``).
+    Returns ``(Phi, Gamma0, Gamma1, d)``.
     """
     if not (math.isfinite(h_s) and h_s > 0):
         raise ConfigError(f"sample period must be > 0, got {h_s!r}")
     if not (math.isfinite(delay_s) and delay_s >= 0):
         raise ConfigError(f"delay must be a finite number >= 0, got {delay_s!r}")
-    if delay_s == 0.0:
-        phi, b, _ = zoh(a_c, b_c, h_s)
-        return phi, b, np.zeros_like(b), 0
     d = int(math.ceil(delay_s / h_s - 1e-12))
     tau_p = delay_s - (d - 1) * h_s
     phi, _, _ = zoh(a_c, b_c, h_s)
