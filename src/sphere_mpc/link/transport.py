@@ -132,7 +132,7 @@ class SerialTransport:
         self.baud = baud
         self._serial_mod = serial
         try:
-            self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0.05)
+            self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0.01)
         except (serial.SerialException, OSError, ValueError) as exc:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise LinkError(f"cannot open serial device '{device}': {msg}") from None
