@@ -190,3 +190,21 @@ def test_keyed_flight_with_latency_and_loss_predicts_through_gaps():
     finally:
         stop_sitl(sitl, th)
         client.close()
+
+
+def test_vehicle_vanishing_mid_flight_makes_the_station_hold_not_crash():
+    sitl, th, client = _udp_pair()
+    sc = Scenario(kind="hover", duration_s=2.5)
+    gs = GroundStation(FlyConfig(PARAMS, sc), client, make_controller("pid", PARAMS))
+    try:
+        gs.connect()
+        import threading
+
+        threading.Timer(1.0, sitl.stop).start()
+        res = gs.fly()
+        assert res["stop_reason"] == "completed"
+        assert res["hold_cycles"] > 50 and res["telemetry_gaps"] >= 1
+        assert 0 < res["predicted_cycles"] <= 12  # 100 ms of prediction at 100 Hz, then hold
+    finally:
+        stop_sitl(sitl, th)
+        client.close()

@@ -166,3 +166,22 @@ def test_ground_station_survives_random_and_corrupted_streams(chunks, datagram):
         if gs is _GS_KEYED:  # only the genuine signed ATTITUDE can refresh a keyed station's attitude
             assert gs.telemetry.attitude_count - before <= sum(
                 1 for c in chunks if not isinstance(c, bytes) and c[0] == 0)
+
+
+def test_ground_station_predicts_through_a_gap_then_holds():
+    gs = GroundStation(FlyConfig(PARAMS, scenario=None), FakeTransport(), controller=None)
+    enc = Encoder(1, 1)
+    for raw in (enc.attitude(0.0, np.array([0.1, 0.0, 0.0]), np.array([0.5, 0.0, 0.0])),
+                enc.local_position_ned(0.0, 1.0, 0.2), enc.sys_status(11.5)):
+        gs.parser.last_rx_s = 0.0
+        for f in gs.parser.feed(raw):
+            gs._handle(f, now=100.0)
+    period = 0.01
+    m, state, _ = gs.estimate(100.015, 1.0, period)
+    assert state == "fresh" and m.euler_rad[0] == pytest.approx(0.1)
+    m, state, age = gs.estimate(100.05, 1.0, period)
+    assert state == "predicted" and age == pytest.approx(0.05)
+    assert m.euler_rad[0] == pytest.approx(0.1 + 0.5 * 0.05, rel=1e-6)
+    assert m.z_m == pytest.approx(1.0 + 0.2 * 0.05, rel=1e-6)
+    m, state, _ = gs.estimate(100.2, 1.0, period)
+    assert m is None and state == "hold"

@@ -84,6 +84,8 @@ class FlyStats:
     hold_cycles: int = 0
     telemetry_gaps: int = 0
     vehicle_failsafe_events: int = 0
+    unsafe_commands: int = 0  # non-finite commands replaced by hover (sim.simulate.safe_command)
+    voltages_v: list[float] = field(default_factory=list)
     rtts_s: list[float] = field(default_factory=list)
     lateness_s: list[float] = field(default_factory=list)
     solve_times_s: list[float] = field(default_factory=list)
@@ -375,7 +377,8 @@ class GroundStation:
                     cmd = self.controller.update(t_flight, meas, ref)
                     solve_s = time.perf_counter() - c0
                     self.stats.solve_times_s.append(solve_s)
-                    cmd, _ = safe_command(self.params, cmd)
+                    cmd, replaced = safe_command(self.params, cmd)
+                    self.stats.unsafe_commands += replaced
                     if cmd.mode != CommandMode.RATES:
                         raise LinkError("controller returned a torque command: the link carries body rates")
                 self._send(self.encoder.set_attitude_target(t_flight, cmd, rotor_max_n))
@@ -397,6 +400,7 @@ class GroundStation:
                     ref_rec.append(ref)
                     meas_rec.append(raw.euler_rad)
                     z_rec.append(raw.z_m)
+                    self.stats.voltages_v.append(raw.voltage_v)
                 if self._ts_log is not None:
                     r = raw
                     vals = ([*r.euler_rad, *r.rates_rad_s, r.z_m, r.vz_m_s, r.voltage_v] if r is not None
@@ -471,6 +475,10 @@ class GroundStation:
             "hold_cycles": s.hold_cycles,
             "vehicle_failsafe_events": s.vehicle_failsafe_events,
             "signing": self.verifier is not None,
+            "seed": sc.seed,
+            "wall_time_s": self.now_s(),
+            "unsafe_commands": s.unsafe_commands,
+            "min_voltage_v": min(s.voltages_v) if s.voltages_v else None,
         })
         cs = self.controller.stats
         out["fallbacks"] = cs.fallbacks
