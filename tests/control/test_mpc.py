@@ -141,6 +141,37 @@ def test_qp_with_reference_trajectory_and_relinearised_model_matches_cvxpy():
     np.testing.assert_allclose(res2.plan, res.plan, atol=1e-9)
 
 
+@pytest.mark.parametrize("big", [False, True])
+def test_relinearised_fast_path_matches_cvxpy_and_generic_path(big):
+    """Held reference, re-linearised model: the output-row-only QP (with and without active rotor limits)."""
+    params = Params()
+    x0 = np.array([1.0, 0.35, -0.15, 0.2, 0.1, 0.3, -0.2, 0.1])
+    if not big:
+        x0[4:] *= 0.05
+    u_lin = np.array([params.vehicle.hover_thrust_n / (np.cos(0.35) * np.cos(0.15)), 0.0, 0.0, 0.0])
+    model = linearize(params, x0, u_lin, params.mpc.step_s)
+    ref = np.array([1.1, -0.3, 0.4, 0.0]) if big else np.array([1.0, 0.36, -0.15, 0.2])
+    d = np.array([0.0, 0.01, 0.0, 0.0])
+    mpc = LinearMPC(params)
+    res = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)
+    assert res.ok
+    u_cv, x_cv = cvxpy_reference(params, model, x0, ref, dist=d, u_ref=u_lin)
+    np.testing.assert_allclose(res.plan, u_cv, atol=1e-4)
+    np.testing.assert_allclose(res.states, x_cv, atol=1e-4)
+    f = _rotor_thrusts(params, res.plan)
+    assert np.any(np.isclose(f, 0.0, atol=1e-6) | np.isclose(f, 9.5, atol=1e-6)) == big
+    # the generic path (an (N, 4) reference with the same rows) gives the same answer
+    res_g = mpc.solve(x0, np.tile(ref, (mpc.horizon, 1)), model=model, u_ref=u_lin, disturbance=d)
+    np.testing.assert_allclose(res.plan, res_g.plan, atol=1e-6)
+    # rates without the disturbance term (Tm) = full prediction minus the Sdbar d part
+    fresh = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)  # nothing formed yet: lazy path
+    for k in (0, 1, 5):
+        np.testing.assert_allclose(fresh.rates_at(k, include_disturbance=False),
+                                   res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
+        np.testing.assert_allclose(res.rates_at(k, include_disturbance=False),
+                                   res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
+
+
 def test_soft_state_bounds_equal_hard_bounds_when_feasible():
     params = _params(angle_limit_rad=0.35, rate_limit_rad_s=1.5)
     mpc = LinearMPC(params)
@@ -224,3 +255,20 @@ def test_weights_are_radians_squared():
     np.testing.assert_allclose(np.diag(mpc.Q)[:4], [8100.0, 4.0, 4.0, 4.0])
     np.testing.assert_allclose(np.diag(mpc.Q)[4:], 0.0)
     np.testing.assert_allclose(np.diag(mpc.R), [25.0, 0.25, 0.25, 0.25])
+
+
+def test_fixed_path_lazy_rates_equal_full_prediction():
+    mpc = LinearMPC(Params())
+    x0 = np.array([1.0, 0.1, -0.05, 0.0, 0.1, 0.3, -0.2, 0.1])
+    ref = np.array([1.0, 0.5, 0.0, 0.0])
+    d = np.array([0.0, 0.02, -0.01, 0.0])
+    full = mpc.solve(x0, ref, disturbance=d)
+    states, dstates = full.states, full.disturbance_states
+    for k in (0, 1, 7):
+        fresh = mpc.solve(x0, ref, disturbance=d)
+        np.testing.assert_allclose(fresh.rates_at(k), states[k, 5:8], atol=1e-9)
+        np.testing.assert_allclose(fresh.rates_at(k, include_disturbance=False),
+                                   states[k, 5:8] - dstates[k, 5:8], atol=1e-9)
+        np.testing.assert_allclose(fresh.first_input(), full.plan[0], atol=1e-9)
+    # disturbance part is the Sdbar d rollout
+    np.testing.assert_allclose(dstates.ravel(), mpc.prediction().Sdbar @ d, atol=1e-12)

@@ -11,6 +11,7 @@ from scipy.signal import cont2discrete
 from sphere_mpc.errors import ConfigError
 from sphere_mpc.model.linear import (
     C_OUTPUT,
+    compose,
     discretize_with_delay,
     dynamics,
     hover_model,
@@ -137,6 +138,21 @@ def test_linearized_model_is_first_order_exact_at_general_point():
         # the absolute-form step equals the deviation form
         np.testing.assert_allclose(m.step(x, u), x + m.c, atol=1e-12)
     assert errs[1] < errs[0] / 5  # at least ~dt^2 behaviour (the linearisation error is O(dt^2 |f|))
+
+
+def test_compose_equals_direct_discretisation():
+    params = Params()
+    rng = np.random.default_rng(6)
+    x, u = random_state(rng)
+    m10 = linearize(params, x, u, 0.01)
+    m20 = linearize(params, x, u, 0.02)
+    m2 = compose(m10, 2)
+    for name in ("A", "B", "c"):
+        np.testing.assert_allclose(getattr(m2, name), getattr(m20, name), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(m2.offset, m20.offset, rtol=1e-10, atol=1e-12)
+    assert m2.dt_s == pytest.approx(0.02)
+    with pytest.raises(ConfigError):
+        compose(m10, 0)
 
 
 def test_linearize_rejects_bad_input():

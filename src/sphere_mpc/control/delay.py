@@ -52,6 +52,13 @@ class SegmentPropagator:
             self._cache[key] = d
         return d
 
+    def seed(self, h_s: float, discrete: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """Provide the discretisation ``(A_h, B_h, c_h)`` over ``h_s`` computed elsewhere (saves an expm).
+
+        ``c_h`` is the absolute-form offset (``DiscreteModel.offset`` of the same linearisation).
+        """
+        self._cache[int(round(h_s * 1e9))] = discrete
+
     def stacked(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
         """``L (8, 8 + 4 m + 1)`` with ``x_end = L [x; u_1; ...; u_m; 1]`` over pieces of these lengths (ns)."""
         mat = self._stacked.get(lengths_ns)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
-from scipy.linalg import solve_discrete_are
+from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 
 from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model
@@ -113,18 +113,33 @@ class MpcResult:
         self.status, self.ok, self.solve_time_s, self.iterations, self.cost = (status, ok, solve_time_s,
                                                                             iterations, cost)
 
+    # Sources of the lazily formed quantities:
+    #   ("fixed", mpc, w, z): fixed model, states = [T 0 Sd sc] z + S w
+    #   ("rollout", mpc, w, A, Bw, offset, dvec, x0): a re-linearised model, states by rolling out
+    def _rollout(self, steps: int, with_input: bool = True) -> np.ndarray:
+        _, _, w, a, bw, off, dvec, x0 = self._src
+        x = x0.copy() if with_input else np.zeros_like(x0)
+        out = np.empty((steps, N_STATES))
+        for k in range(steps):
+            x = a.dot(x) + (bw.dot(w[4 * k:4 * k + 4]) + off + dvec if with_input else dvec)
+            out[k] = x
+        return out
+
     @property
     def plan(self) -> np.ndarray:
         if self._plan is None:
-            mpc, w, _ = self._src
+            mpc, w = self._src[1], self._src[2]
             self._plan = w.reshape(mpc.horizon, N_INPUTS) @ mpc._mt
         return self._plan
 
     @property
     def states(self) -> np.ndarray:
         if self._states is None:
-            mpc, w, z = self._src
-            self._states = (mpc._state_z @ z + mpc._fixed["S"] @ w).reshape(mpc.horizon, N_STATES)
+            if self._src[0] == "fixed":
+                _, mpc, w, z = self._src
+                self._states = (mpc._state_z @ z + mpc._fixed["S"] @ w).reshape(mpc.horizon, N_STATES)
+            else:
+                self._states = self._rollout(self._src[1].horizon)
         return self._states
 
     @property
@@ -132,26 +147,33 @@ class MpcResult:
         if self._dstates is None:
             if self._src is None:
                 return np.zeros_like(self.states)
-            mpc, _, z = self._src
-            self._dstates = (mpc._fixed["Sd"] @ z[12:16]).reshape(mpc.horizon, N_STATES)
+            if self._src[0] == "fixed":
+                _, mpc, _, z = self._src
+                self._dstates = (mpc._fixed["Sd"] @ z[12:16]).reshape(mpc.horizon, N_STATES)
+            else:
+                self._dstates = self._rollout(self._src[1].horizon, with_input=False)
         return self._dstates
 
     def first_input(self) -> np.ndarray:
         """``plan[0]`` (4,)."""
         if self._plan is None and self._src is not None:
-            mpc, w, _ = self._src
-            return mpc.M.dot(w[:N_INPUTS])
+            return self._src[1].M.dot(self._src[2][:N_INPUTS])
         return self.plan[0].copy()
 
     def rates_at(self, k: int, include_disturbance: bool = True) -> np.ndarray:
         """Predicted body rates [p, q, r] at x_{k+1} (3,), optionally without the disturbance term."""
         if self._states is None and self._src is not None:
-            mpc, w, z = self._src
-            rz, rz_nd, rs = mpc._rate_blocks(k)
-            return (rz if include_disturbance else rz_nd).dot(z) + rs.dot(w)
+            if self._src[0] == "fixed":
+                _, mpc, w, z = self._src
+                rz, rz_nd, rs = mpc._rate_blocks(k)
+                return (rz if include_disturbance else rz_nd).dot(z) + rs.dot(w)
+            r = self._rollout(k + 1)[k, 5:8]
+            if not include_disturbance:
+                r = r - self._rollout(k + 1, with_input=False)[k, 5:8]
+            return r
         r = self.states[k, 5:8].copy()
-        if not include_disturbance and self._dstates is not None:
-            r -= self._dstates[k, 5:8]
+        if not include_disturbance:
+            r -= self.disturbance_states[k, 5:8]
         return r
 
 
@@ -299,6 +321,8 @@ class LinearMPC:
         self._lo_scalar = float(self._f_lo.min())
         self._hi_scalar = float(self._f_hi.max())
         self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        idx = np.arange(self.horizon)[:, None] - np.arange(self.horizon)[None, :]
+        self._toeplitz_idx = np.where(idx >= 0, idx, self.horizon)
         self._solvers: dict[str, daqp.Model] = {}
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -341,6 +365,9 @@ class LinearMPC:
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(dist))):
             return self._failed("non-finite input", t0)
         relin = model is not None or (u_ref is not None and not np.array_equal(u_ref, self.u_ref))
+        if relin and held and not self.terminal_cost and self._state_rows[0].size == 0:
+            return self._solve_relin_fast(self.model if model is None else model,
+                                          self.u_ref if u_ref is None else np.asarray(u_ref, float), x, ref, dist, t0)
         if relin:
             t = self._qp_terms(self.model if model is None else model,
                                self.u_ref if u_ref is None else np.asarray(u_ref, float))
@@ -408,7 +435,7 @@ class LinearMPC:
             if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                 # feasible, hence the optimum of the convex QP (the first step of any active-set method)
                 return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
-                                 (self, w, z.copy()))
+                                 ("fixed", self, w, z.copy()))
         f = self._g_stack.dot(z)
         solver = self._solvers.get("fixed")
         try:
@@ -430,7 +457,73 @@ class LinearMPC:
             return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
                                 iterations=int(info.get("iterations", 0)))
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
-                         info["iterations"], fval, None, (self, w, z.copy()))
+                         info["iterations"], fval, None, ("fixed", self, w, z.copy()))
+
+    def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Output-row-only QP terms for a re-linearised model (no terminal cost, held reference).
+
+        Returns ``(H, Fx, Fr_held, Fd, f0, Bw)``; the same QP as :meth:`_qp_terms` (tested), formed from
+        ``C A^k B M`` only (the full 8N x 4N Sbar is never built on this path).
+        """
+        big_n, ny = self.horizon, N_OUTPUTS
+        a = model.A
+        bw = model.B.dot(self.M)
+        powers = np.empty((big_n + 1, N_STATES, N_STATES))
+        powers[0] = np.eye(N_STATES)
+        for k in range(1, big_n + 1):
+            powers[k] = a.dot(powers[k - 1])
+        cpow = powers[:, :ny, :]  # C A^k
+        cpsum = np.cumsum(cpow[:big_n], axis=0)  # C sum_{i<=k} A^i
+        cab = np.zeros((big_n + 1, ny, N_INPUTS))
+        cab[:big_n] = cpow[:big_n] @ bw
+        sy = cab[self._toeplitz_idx].transpose(0, 2, 1, 3).reshape(big_n * ny, big_n * N_INPUTS)
+        ty = cpow[1:].reshape(big_n * ny, N_STATES)
+        sdy = cpsum[:, :, 4:8].reshape(big_n * ny, 4)  # E selects z_dot, p, q, r
+        scy = cpsum.dot(model.offset).reshape(big_n * ny)
+        wsy = self._w_stack[:, None] * sy
+        wsyt = wsy.T
+        h = sy.T.dot(wsy)
+        h += self._rw_blk
+        h += h.T
+        nu = big_n * N_INPUTS
+        return (h, 2.0 * wsyt.dot(ty), -2.0 * wsyt.reshape(nu, big_n, ny).sum(axis=1), 2.0 * wsyt.dot(sdy),
+                2.0 * wsyt.dot(scy) - 2.0 * np.tile(self.M.T.dot(self.R.dot(u_ref)), big_n), bw)
+
+    def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
+                          dist: np.ndarray, t0: float) -> MpcResult:
+        h, fx, fr, fd, f0, bw = self._relin_terms(model, u_ref)
+        f = fx.dot(x) + fr.dot(ref) + fd.dot(dist) + f0
+        src_tail = (model.A, bw, model.offset, self.E.dot(dist), x)
+        w = None
+        if self.unconstrained_shortcut:
+            try:
+                w = -cho_solve(cho_factor(h, lower=True, check_finite=False), f, check_finite=False)
+            except np.linalg.LinAlgError:
+                w = None
+            if w is not None and w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
+                return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
+                                 ("rollout", self, w, *src_tail))
+        solver = self._solvers.get("relin")
+        try:
+            if solver is None:
+                solver = daqp.Model()
+                flag, _ = solver.setup(h, f, self._a_empty, self._f_hi, self._f_lo, self._sense0)
+                if flag < 0:
+                    return self._failed(f"solver setup failed ({flag})", t0)
+                solver.settings = {"iter_limit": self.iter_limit}
+                self._solvers["relin"] = solver
+            else:
+                solver.update(H=h, f=f)
+            w, fval, flag, info = solver.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
+            self._solvers.pop("relin", None)
+            return self._failed(f"solver exception: {exc}", t0)
+        if (flag != 1 and flag != 2) or not math.isfinite(w.dot(w)):
+            self._solvers.pop("relin", None)
+            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
+                                iterations=int(info.get("iterations", 0)))
+        return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
+                         info["iterations"], fval, None, ("rollout", self, w, *src_tail))
 
     def _rate_blocks(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows of [T 0 Sd sc] (with and without the Sd columns) and of S for the rates of x_{k+1}."""

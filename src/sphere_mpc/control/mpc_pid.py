@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from ..errors import ConfigError
-from ..model.linear import N_STATES, linearize
+from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
 from .base import Command, CommandMode, ControllerStats, Measurement
 from .delay import InputDelayPredictor, SegmentPropagator
@@ -71,6 +71,8 @@ class MpcPidController:
         self.period_s = 1.0 / params.timing.outer_rate_hz
         self.step_s = self.mpc.step_s
         self.lookahead = mp.lookahead_steps
+        ratio = self.step_s / self.period_s
+        self._n_comp = int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else 0
         hm = self.mpc.model
         self._hover_prop = SegmentPropagator(hm.A_c, hm.B_c, hm.continuous_offset())
         self.u_hover = self.mpc.u_ref.copy()
@@ -124,10 +126,18 @@ class MpcPidController:
         model = None
         u_ref = None
         if self.relinearize:
-            c = max(math.cos(x[1]) * math.cos(x[2]), 0.5)
-            u_ref = np.array([self.u_hover[0] / c, 0.0, 0.0, 0.0])
-            model = linearize(self.params, x, u_ref, self.step_s)  # Algorithm 2 line 5: Matrixinit(x, dt)
-            prop = SegmentPropagator(model.A_c, model.B_c, model.continuous_offset())
+            # linearised at the measured state with the thrust that holds altitude at this attitude; the input
+            # reference is the thrust that holds it at the reference attitude (the steady state the MPC is
+            # asked to reach: with m g or the current attitude's thrust the Table III weights make the
+            # thrust deviation cost more than the attitude error and the step stalls)
+            u_lin = np.array([self.u_hover[0] / max(math.cos(e0) * math.cos(e1), 0.5), 0.0, 0.0, 0.0])
+            u_ref = np.array([self.u_hover[0] / max(math.cos(ref[1]) * math.cos(ref[2]), 0.5), 0.0, 0.0, 0.0])
+            # Algorithm 2 line 5, Matrixinit(x, dt): one expm at the control period, composed exactly to the
+            # prediction step when that is a whole number of periods; the delay pieces reuse it
+            m_p = linearize(self.params, x, u_lin, self.period_s)
+            model = compose(m_p, self._n_comp) if self._n_comp else linearize(self.params, x, u_lin, self.step_s)
+            prop = SegmentPropagator(m_p.A_c, m_p.B_c, m_p.continuous_offset())
+            prop.seed(self.period_s, (m_p.A, m_p.B, m_p.offset))
         else:
             prop = self._hover_prop
         # Algorithm 2: residual of the one-step prediction on [z_dot, p, q, r]

@@ -185,6 +185,23 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
                          A_c=a_c, B_c=b_c, f_lin=f0)
 
 
+def compose(model: DiscreteModel, n: int) -> DiscreteModel:
+    """The same ZOH model over ``n`` consecutive steps with a constant input: exact, no ``expm``.
+
+    ``A_n = A^n``, ``B_n = sum_{i<n} A^i B``, ``c_n = sum_{i<n} A^i c`` (a constant input held for
+    ``n dt`` is ``n`` ZOH steps of ``dt``).
+    """
+    if not isinstance(n, int) or n < 1:
+        raise ConfigError(f"compose: n must be an integer >= 1, got {n!r}")
+    a_n, b_n, c_n = model.A, model.B, model.c
+    for _ in range(n - 1):
+        b_n = model.A.dot(b_n) + model.B
+        c_n = model.A.dot(c_n) + model.c
+        a_n = model.A.dot(a_n)
+    return DiscreteModel(A=a_n, B=b_n, C=model.C, c=c_n, dt_s=model.dt_s * n, x_lin=model.x_lin,
+                         u_lin=model.u_lin, A_c=model.A_c, B_c=model.B_c, f_lin=model.f_lin)
+
+
 def hover_model(params: Params | VehicleParams, dt_s: float) -> DiscreteModel:
     """The fixed hover model (level, at rest, thrust m g): ``c`` is zero."""
     x, u = hover_point(params)

@@ -1,0 +1,209 @@
+"""MPC-PID cascade: the Controller contract, Tm (eq. 13), never-unsafe fallbacks, closed loop on the plant."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sphere_mpc.control.base import CommandMode, Controller, Measurement
+from sphere_mpc.control.mpc import LinearMPC, MpcResult
+from sphere_mpc.control.mpc_pid import MpcPidController
+from sphere_mpc.errors import ConfigError
+from sphere_mpc.params import Params
+
+
+def meas(t, roll=0.0, pitch=0.0, yaw=0.0, p=0.0, q=0.0, r=0.0, z=1.0, vz=0.0, v=11.5):
+    return Measurement(t_s=t, euler_rad=np.array([roll, pitch, yaw]), rates_rad_s=np.array([p, q, r]),
+                       z_m=z, vz_m_s=vz, voltage_v=v)
+
+
+REF = np.array([1.0, math.radians(30), 0.0, 0.0])
+
+
+def _in_limits(params, cmd):
+    v = params.vehicle
+    ok = np.all(np.isfinite(cmd.setpoint)) and math.isfinite(cmd.thrust_n)
+    ok &= 4 * v.rotor_thrust_min_n <= cmd.thrust_n <= 4 * v.rotor_thrust_max_n
+    if cmd.mode == CommandMode.RATES:
+        ok &= bool(np.all(np.abs(cmd.setpoint) <= params.pid.rate_limit_rad_s + 1e-12))
+    else:
+        ok &= bool(np.all(np.abs(cmd.setpoint[:2]) <= v.arm_length_m * v.rotor_thrust_max_n + 1e-12))
+    return bool(ok)
+
+
+def test_contract_and_variants():
+    params = Params()
+    c = MpcPidController(params)
+    assert isinstance(c, Controller)
+    assert c.name == "mpc-pid" and c.inner_rate_gains == params.pid.mpc_rate_gains
+    assert c.voltage_compensation is params.mpc.voltage_compensation
+    m = MpcPidController(params, variant="mpc", voltage_compensation=False)
+    assert m.inner_rate_gains is None and m.voltage_compensation is False
+    cmd = m.update(0.0, meas(0.0), REF)
+    assert cmd.mode == CommandMode.TORQUES
+    assert c.update(0.0, meas(0.0), REF).mode == CommandMode.RATES
+    with pytest.raises(ConfigError):
+        MpcPidController(params, variant="lqr")
+    with pytest.raises(ConfigError):
+        c.set_input_delay(-1.0)
+
+
+def test_tm_rates_are_the_plans_rates_lookahead_steps_ahead():
+    for la in (1, 2, 3):
+        params = replace(Params(), mpc=replace(Params().mpc, lookahead_steps=la))
+        c = MpcPidController(params, suppression=False)
+        c.set_input_delay(0.0)
+        cmd = c.update(0.0, meas(0.0, roll=0.1, p=0.2), REF)
+        x = np.array([1.0, 0.1, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0])
+        res = LinearMPC(params).solve(x, REF)
+        np.testing.assert_allclose(cmd.setpoint, res.states[la - 1, 5:8], atol=1e-9)
+        # thrust passes through, tilt-compensated (level model)
+        assert cmd.thrust_n == pytest.approx(res.plan[0, 0] / math.cos(0.1), rel=1e-9)
+        # the mpc variant sends the first torque move itself
+        m = MpcPidController(params, variant="mpc", suppression=False)
+        m.set_input_delay(0.0)
+        np.testing.assert_allclose(m.update(0.0, meas(0.0, roll=0.1, p=0.2), REF).setpoint, res.plan[0, 1:],
+                                   atol=1e-9)
+
+
+def test_bad_measurement_rejected_and_previous_command_held():
+    params = Params()
+    c = MpcPidController(params)
+    c.set_input_delay(0.02)
+    good = c.update(0.0, meas(0.0), REF)
+    for bad in (meas(0.01, roll=float("nan")), meas(0.01, p=1e3), meas(0.01, v=-1.0), meas(0.01, z=float("inf"))):
+        held = c.update(0.01, bad, REF)
+        assert held is good
+    assert c.stats.rejected_measurements == 4
+    assert len(c.stats.events) == 4 and all("rejected" in e for e in c.stats.events)
+    assert c.stats.fallbacks == 0
+    held = c.update(0.02, meas(0.02), np.array([1.0, float("nan"), 0.0, 0.0]))  # a bad reference too
+    assert held is good and c.stats.rejected_measurements == 5
+
+
+def _failing(monkeypatch, c, fail_after):
+    real = c.mpc.solve
+    calls = {"n": 0}
+
+    def solve(*a, **k):
+        calls["n"] += 1
+        if calls["n"] > fail_after:
+            nan = np.full((c.mpc.horizon, 4), np.nan)
+            return MpcResult(nan, np.full((c.mpc.horizon, 8), np.nan), "forced failure", False, 0.0, None)
+        return real(*a, **k)
+
+    monkeypatch.setattr(c.mpc, "solve", solve)
+
+
+@pytest.mark.parametrize("variant", ["mpc-pid", "mpc"])
+def test_solver_failure_falls_back_to_shifted_plan_then_hover(monkeypatch, variant):
+    params = Params()
+    c = MpcPidController(params, variant=variant)
+    c.set_input_delay(0.0)
+    first = c.update(0.0, meas(0.0), REF)
+    plan = c._plan
+    _failing(monkeypatch, c, fail_after=0)
+    cmds = [c.update(0.01 * k, meas(0.01 * k), REF) for k in range(1, 60)]
+    assert all(_in_limits(params, cmd) for cmd in [first, *cmds])
+    assert c.stats.fallbacks == 59
+    # within the horizon: the shifted previous plan (step k of the plan at t = k * 20 ms)
+    k_step = 2  # t = 0.04 s -> plan step 2
+    cmd = cmds[3]
+    if variant == "mpc":
+        np.testing.assert_allclose(cmd.setpoint, plan.plan[k_step, 1:], atol=1e-9)
+    else:
+        np.testing.assert_allclose(cmd.setpoint, plan.rates_at(k_step, include_disturbance=False), atol=1e-9)
+    # beyond the horizon (N * 20 ms = 0.4 s): safe hover
+    assert np.all(cmds[-1].setpoint == 0.0)
+    assert cmds[-1].thrust_n == pytest.approx(params.vehicle.hover_thrust_n, rel=0.2)
+    assert any("safe hover" in e for e in c.stats.events) and any("shifted" in e for e in c.stats.events)
+
+
+def test_time_out_counts_as_fallback_and_stays_safe():
+    params = replace(Params(), mpc=replace(Params().mpc, max_solve_time_s=1e-9))
+    c = MpcPidController(params)
+    c.set_input_delay(0.04)
+    cmds = [c.update(0.01 * k, meas(0.01 * k, roll=0.01 * k), REF) for k in range(10)]
+    assert c.stats.fallbacks == 10
+    assert all(_in_limits(params, cmd) for cmd in cmds)
+    assert any("time-out" in e for e in c.stats.events)
+
+
+def test_solver_exception_never_reaches_the_motors(monkeypatch):
+    params = Params()
+    c = MpcPidController(params, variant="mpc")
+    c.set_input_delay(0.0)
+
+    def boom(*a, **k):
+        raise RuntimeError("solver crashed")
+
+    import daqp
+
+    monkeypatch.setattr(daqp, "Model", boom)
+    c.mpc.reset()  # the next constrained solve has to set DAQP up again and fails
+    c.mpc.unconstrained_shortcut = False
+    cmds = [c.update(0.01 * k, meas(0.01 * k), REF) for k in range(5)]
+    assert c.stats.fallbacks == 5 and all(_in_limits(params, cmd) for cmd in cmds)
+    assert all("solver exception" in e for e in c.stats.events)
+
+
+def test_delay_compensation_switch_changes_the_start_state():
+    params = Params()
+    on = MpcPidController(params, delay_compensation=True)
+    off = MpcPidController(params, delay_compensation=False)
+    for c in (on, off):
+        c.set_input_delay(0.04)
+    a = [on.update(0.01 * k, meas(0.01 * k, roll=0.02 * k, p=2.0), REF) for k in range(4)]
+    b = [off.update(0.01 * k, meas(0.01 * k, roll=0.02 * k, p=2.0), REF) for k in range(4)]
+    assert not np.allclose(a[-1].setpoint, b[-1].setpoint)
+    assert off.predictor.delay_s == 0.0 and on.predictor.delay_s == pytest.approx(0.04)
+
+
+def test_relinearize_mode_runs_and_matches_its_own_qp():
+    params = Params()
+    c = MpcPidController(params, relinearize=True, suppression=False)
+    c.set_input_delay(0.0)
+    cmd = c.update(0.0, meas(0.0, roll=0.3, p=0.5), REF)
+    assert _in_limits(params, cmd)
+    assert c.switches()["relinearize"] is True
+    # thrust is not tilt-compensated on top: the re-linearised model already contains cos(phi) cos(theta)
+    assert cmd.thrust_n == pytest.approx(c._plan.plan[0, 0])
+
+
+# ----- closed loop on the nonlinear plant (the simulator) ----------------------------------------------------
+sim = pytest.importorskip("sphere_mpc.sim")
+
+
+def _step(params, latency_s, **sw):
+    c = MpcPidController(params, **sw)
+    res = sim.simulate(params, c, sim.Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0,
+                                               latency_s=latency_s, seed=0))
+    return res.metrics(), c
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.040])
+def test_closed_loop_30deg_roll_step(latency_s):
+    """Paper Fig. 9 claim: <= 1 deg overshoot, settles; with the Tm look-ahead of 2 steps (docs)."""
+    params = replace(Params(), mpc=replace(Params().mpc, lookahead_steps=2))
+    m, c = _step(params, latency_s)
+    assert m["overshoot_deg"] <= 1.0
+    assert abs(m["final_error_deg"]) <= 0.5
+    assert m["fallbacks"] == 0 and m["unsafe_commands"] == 0
+    assert m["solves"] == 500
+
+
+def test_closed_loop_ablation_switches_change_results():
+    params = Params()
+    a, _ = _step(params, 0.04)
+    b, _ = _step(params, 0.04, delay_compensation=False)
+    assert a["rmse_deg"] != b["rmse_deg"]
+    c = MpcPidController(params)
+    d = MpcPidController(params, suppression=False)
+    sc = sim.Scenario(kind="disturbance", axis="roll", duration_s=3.0, seed=0)
+    mc = sim.simulate(params, c, sc).metrics()
+    md = sim.simulate(params, d, sc).metrics()
+    assert c.detector.fire_count > 0 and d.detector.fire_count == 0
+    assert mc["max_error_deg"] != md["max_error_deg"]
