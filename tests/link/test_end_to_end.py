@@ -208,3 +208,18 @@ def test_vehicle_vanishing_mid_flight_makes_the_station_hold_not_crash():
     finally:
         stop_sitl(sitl, th)
         client.close()
+
+
+def test_disturbance_scenario_injects_a_collision_the_controller_rejects():
+    sitl, th, client = _udp_pair()
+    sc = Scenario(kind="disturbance", axis="roll", duration_s=2.5, disturbance_time_s=0.8)
+    gs = GroundStation(FlyConfig(PARAMS, sc), client, make_controller("mpc-pid", PARAMS))
+    try:
+        gs.connect()
+        res = gs.fly()
+        assert res["disturbance_injected"] is True and sitl.stats.injections == 1
+        assert res["max_error_deg"] > 2.0  # the 120 deg/s jump was felt ...
+        assert abs(math.degrees(sitl.sim.true_euler()[0])) < 1.0  # ... and rejected by the end
+    finally:
+        stop_sitl(sitl, th)
+        client.close()

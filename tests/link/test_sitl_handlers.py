@@ -185,3 +185,19 @@ def test_ground_station_predicts_through_a_gap_then_holds():
     assert m.z_m == pytest.approx(1.0 + 0.2 * 0.05, rel=1e-6)
     m, state, _ = gs.estimate(100.2, 1.0, period)
     assert m is None and state == "hold"
+
+
+def test_collision_injection_applied_once_per_id_and_needs_signature_with_key():
+    sitl = _sitl(KEY)
+    raw_unsigned = Encoder(255, 190).inject_collision(0, 2.0, injection_id=7)
+    sitl.transport.inject(raw_unsigned, GCS)
+    _pump(sitl, 1.0)
+    assert sitl.stats.injections == 0 and sitl.sim.events.shape[0] == 0
+    enc = Encoder(255, 190, KEY)
+    for _ in range(3):  # the ground station repeats it on lossy links: one collision
+        sitl.transport.inject(enc.inject_collision(0, 2.0, injection_id=7), GCS)
+    _pump(sitl, 1.1)
+    assert sitl.stats.injections == 1 and sitl.sim.events.shape[0] == 1
+    p0 = sitl.sim.true_state()[10]
+    sitl.sim.advance_to(sitl.sim.t_s + 0.002)
+    assert sitl.sim.true_state()[10] - p0 == pytest.approx(2.0, abs=0.3)  # body rate p jumped by 2 rad/s

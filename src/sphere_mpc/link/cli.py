@@ -199,9 +199,6 @@ def run_fly(args: argparse.Namespace) -> int:
         return 2
     if warning:
         _eprint(prog, f"warning: {warning}")
-    if args.scenario == "disturbance":
-        _eprint(prog, "warning: the disturbance scenario's collision is not injected over the link: "
-                      "flying its level reference only")
     _sigterm_as_interrupt()
     try:
         try:

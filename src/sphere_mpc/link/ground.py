@@ -41,6 +41,7 @@ from .sitl import CsvLog
 from .wire import (
     GCS_COMPID,
     GCS_SYSID,
+    INJECT_COLLISION_CMD,
     RATE_GAIN_PARAM_IDS,
     VEHICLE_SYSID,
     VOLTAGE_COMP_PARAM_ID,
@@ -112,6 +113,7 @@ class GroundStation:
         self._timesync_pending: dict[int, float] = {}
         self._input_delay_s: float | None = None
         self._attitude_arrivals: list[float] = []
+        self.injection_result: int | None = None  # COMMAND_ACK of the SITL's collision injection
         self._stop = False
         self._t0 = clock()
         self._ts_log: CsvLog | None = None
@@ -195,6 +197,8 @@ class GroundStation:
             if sent is not None:
                 self.stats.rtts_s.append(now - sent)
                 self._update_input_delay()
+        elif kind == "COMMAND_ACK" and msg.command == INJECT_COLLISION_CMD:
+            self.injection_result = int(msg.result)
         elif kind == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
             self.param_acks[name] = float(msg.param_value)
@@ -344,6 +348,7 @@ class GroundStation:
         t_start = self.phase_locked_start(period)
         next_ts = next_hb = t_start
         k = 0
+        inject_sends = 0
         self.event("flight start", f"{self.controller.name} {sc.kind} {sc.angle_deg:g} deg {sc.axis}")
         try:
             while k < n_cycles and not self._stop:
@@ -382,6 +387,11 @@ class GroundStation:
                     if cmd.mode != CommandMode.RATES:
                         raise LinkError("controller returned a torque command: the link carries body rates")
                 self._send(self.encoder.set_attitude_target(t_flight, cmd, rotor_max_n))
+                if sc.kind == "disturbance" and t_flight + 1e-9 >= sc.disturbance_time_s and inject_sends < 3:
+                    # SITL hook: the collision happens in the vehicle's plant; sent thrice (lossy links), one id
+                    inject_sends += 1
+                    self._send(self.encoder.inject_collision(sc.axis_index, math.radians(sc.disturbance_rate_deg_s),
+                                                             injection_id=1))
                 last_cmd = cmd
                 done = self.clock()
                 if done - release > period:
@@ -476,6 +486,8 @@ class GroundStation:
             "vehicle_failsafe_events": s.vehicle_failsafe_events,
             "signing": self.verifier is not None,
             "seed": sc.seed,
+            "disturbance_injected": (self.injection_result == mavlink2.MAV_RESULT_ACCEPTED
+                                     if sc.kind == "disturbance" else None),
             "wall_time_s": self.now_s(),
             "unsafe_commands": s.unsafe_commands,
             "min_voltage_v": min(s.voltages_v) if s.voltages_v else None,

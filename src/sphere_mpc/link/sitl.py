@@ -37,6 +37,7 @@ from ..params import Params, PidGains
 from .security import SignatureVerifier, Verdict
 from .transport import Impairment
 from .wire import (
+    INJECT_COLLISION_CMD,
     RATE_GAIN_PARAM_IDS,
     VEHICLE_COMPID,
     VEHICLE_SYSID,
@@ -48,7 +49,7 @@ from .wire import (
     command_from_message,
 )
 
-COMMAND_TYPES = {"SET_ATTITUDE_TARGET", "PARAM_SET"}
+COMMAND_TYPES = {"SET_ATTITUDE_TARGET", "PARAM_SET", "COMMAND_LONG"}
 MODE_STATUS = {"standby": mavlink2.MAV_STATE_STANDBY, "active": mavlink2.MAV_STATE_ACTIVE,
                "failsafe": mavlink2.MAV_STATE_CRITICAL}
 
@@ -87,6 +88,7 @@ class SitlStats:
     commands_rejected_wrong_target: int = 0
     messages_rejected: int = 0  # every frame refused by the signature check, commands included
     params_set: int = 0
+    injections: int = 0  # SITL-only collisions injected on the ground station's request
     timesync_replies: int = 0
     failsafe_entries: int = 0
     failsafe_exits: int = 0
@@ -169,7 +171,7 @@ class SitlFlightController:
         self._stop = False
         self._t0: float | None = None
         self._last_reject_notice_s = -math.inf
-        self._wants_report = False
+        self._injections: set[int] = set()
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
         if config.log_dir is not None:
@@ -357,7 +359,9 @@ class SitlFlightController:
             self._on_param_set(msg, peer, now)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.stats.timesync_replies += 1
-            self._send(now, self.encoder.timesync(int(now * 1e9), msg.ts1), peer)
+            self._send(now, self.encoder.timesync(max(1, int(now * 1e9)), msg.ts1), peer)
+        elif kind == "COMMAND_LONG" and msg.target_system in (0, VEHICLE_SYSID):
+            self._on_command_long(msg, peer, now)
 
     def _on_command(self, msg, now: float) -> None:
         if msg.target_system not in (0, VEHICLE_SYSID):
@@ -383,6 +387,27 @@ class SitlFlightController:
             self.mode = "active"
             self.mode_since_s = now
         self.sim.apply_command(cmd)
+
+    def _on_command_long(self, msg, peer: Any, now: float) -> None:
+        if msg.command != INJECT_COLLISION_CMD:
+            self._send(now, self.encoder.command_ack(msg.command, mavlink2.MAV_RESULT_UNSUPPORTED), peer)
+            return
+        axis, jump, ident = int(msg.param1), float(msg.param2), int(msg.param3)
+        if axis not in (0, 1, 2) or not math.isfinite(jump) or abs(jump) > 50.0:
+            self._send(now, self.encoder.command_ack(msg.command, mavlink2.MAV_RESULT_DENIED), peer)
+            return
+        if ident not in self._injections:
+            self._injections.add(ident)
+            from ..sim.vehicle import Disturbance
+
+            value = [0.0, 0.0, 0.0]
+            value[axis] = jump
+            row = Disturbance("rate_jump", self.sim.t_s, tuple(value)).row()
+            self.sim.events = np.vstack([self.sim.events, row[None, :]])
+            self.stats.injections += 1
+            self.event(now, "INJECTED", f"collision: body rate {'pqr'[axis]} +{math.degrees(jump):.0f} deg/s",
+                       severity=mavlink2.MAV_SEVERITY_NOTICE)
+        self._send(now, self.encoder.command_ack(msg.command, mavlink2.MAV_RESULT_ACCEPTED), peer)
 
     def _on_param_set(self, msg, peer: Any, now: float) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
@@ -497,6 +522,7 @@ class SitlFlightController:
             "failsafe_entries": s.failsafe_entries,
             "failsafe_exits": s.failsafe_exits,
             "params_set": s.params_set,
+            "injections": s.injections,
             "timesync_replies": s.timesync_replies,
             "msgs_received": s.msgs_received,
             "msgs_sent": s.msgs_sent,

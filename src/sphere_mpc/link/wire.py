@@ -16,6 +16,8 @@ SET_ATTITUDE_TARGET    GS -> FC    ``type_mask = ATTITUDE_IGNORE`` (128): body r
 TIMESYNC               both        round-trip measurement (``tc1 = 0`` request, echo ``ts1``)
 STATUSTEXT             FC -> GS    events (failsafe entry/exit, rejected commands)
 PARAM_SET/PARAM_VALUE  GS <-> FC   the rate-loop gains the outer controller expects
+COMMAND_LONG/ACK       GS <-> FC   SITL only: ``MAV_CMD_USER_1`` injects a collision (scenario
+                                   ``disturbance``); real firmware answers UNSUPPORTED
 =====================  ==========  ===========================================================
 
 The parser (:class:`FrameParser`) does its own framing instead of pymavlink's ``parse_char``: pymavlink
@@ -60,6 +62,8 @@ MAX_COMMAND_RATE_RAD_S = 20.0
 #: Rate-loop gains the ground station sets with PARAM_SET (roll, pitch, yaw) x (P, I, D), per-sample gains.
 RATE_GAIN_PARAM_IDS = tuple(f"RATE_{ax}_{k}" for ax in ("RLL", "PIT", "YAW") for k in ("P", "I", "D"))
 VOLTAGE_COMP_PARAM_ID = "VCOMP_ENABLE"
+#: SITL-only: COMMAND_LONG with this command injects a collision (body-rate jump) into the simulated plant.
+INJECT_COLLISION_CMD = mavlink2.MAV_CMD_USER_1
 
 # MAVLink 2 signing timestamps count 10 us since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_UNIX_S = 1420070400
@@ -313,6 +317,18 @@ class Encoder:
     def param_value(self, param_id: str, value: float, index: int, count: int) -> bytes:
         return self.encode(self._mav.param_value_encode(param_id.encode("ascii"), float(value),
                                                         mavlink2.MAV_PARAM_TYPE_REAL32, count, index))
+
+
+    def inject_collision(self, axis: int, rate_jump_rad_s: float, injection_id: int,
+                         target_sysid: int = VEHICLE_SYSID, target_compid: int = VEHICLE_COMPID) -> bytes:
+        """SITL-only simulation hook (COMMAND_LONG ``MAV_CMD_USER_1``): a collision makes body rate ``axis``
+        (0 p, 1 q, 2 r) jump by ``rate_jump_rad_s``; ``injection_id`` lets repeats be recognised."""
+        return self.encode(self._mav.command_long_encode(target_sysid, target_compid, INJECT_COLLISION_CMD, 0,
+                                                         float(axis), float(rate_jump_rad_s),
+                                                         float(injection_id), 0, 0, 0, 0))
+
+    def command_ack(self, command: int, result: int) -> bytes:
+        return self.encode(self._mav.command_ack_encode(command, result))
 
 
 def _time_ms(t_s: float) -> int:
