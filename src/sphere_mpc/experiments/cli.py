@@ -97,6 +97,8 @@ def run_reproduce(args: argparse.Namespace) -> int:
         executor = make_executor(workers, args.scheduler)
     except (ConfigError, SchedulerError) as exc:
         return _fail(str(exc))
+    for w in getattr(executor, "warnings", []):
+        print(f"{PROG}: warning: {w}", file=sys.stderr)
     cfg = make_config(bool(args.quick), trials)
     command = {
         "out": str(out),

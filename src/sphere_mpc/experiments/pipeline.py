@@ -166,6 +166,7 @@ def run_pipeline(
     store = TrialStore(out)
     stats = RunStats()
     sets, notes = load_sets(params_spec)
+    notes += list(getattr(executor, "warnings", []))
     available, cnotes = probe_controllers(sets[0])
     notes += cnotes
     ctx = Context(cfg=cfg, sets=sets, available=available, notes=notes)

@@ -7,8 +7,9 @@ finished trial is found again whatever executor ran it. Each finished trial is s
 ``os.replace``): a killed run leaves no half-written file under a final name, and a rerun loads every
 finished trial instead of recomputing it (:class:`RunStats` counts both).
 
-Executors: in-process (``workers=1``), local worker processes (``ProcessPoolExecutor``, one per core by
-default) or an existing Dask distributed scheduler (``tcp://HOST:PORT``). The results come back in the
+Executors: local worker processes (``ProcessPoolExecutor``, one per core by default, started under
+:func:`deterministic_env`), an existing Dask distributed scheduler (``tcp://HOST:PORT``), or in-process
+(``InlineExecutor``, for tests). The results come back in the
 order of the trials given, whatever finished first, so tables built from them are byte-identical for every
 executor and worker count.
 """
@@ -169,8 +170,52 @@ def resolve_fn(name: str) -> Callable[[Trial], dict[str, Any]]:
     return getattr(importlib.import_module(mod), attr)
 
 
+_BLAS_LIMITED = False
+_BLAS_SETTERS = ("openblas_set_num_threads", "openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                 "scipy_openblas_set_num_threads64_", "MKL_Set_Num_Threads")
+
+
+def single_threaded_blas() -> None:
+    """Run BLAS on one thread in this process (once per process).
+
+    A multi-threaded BLAS splits sums differently for different thread counts, so the same trial gives
+    different last bits on a 2-thread local worker and on a Dask worker (which runs BLAS single-threaded):
+    fixing one thread everywhere makes results identical whatever executor ran them. Trials are parallel
+    across processes, so nothing is lost. Works on the OpenBLAS/MKL that numpy and scipy load (Linux).
+    """
+    global _BLAS_LIMITED
+    if _BLAS_LIMITED:
+        return
+    import ctypes
+
+    import numpy  # noqa: F401 - load the BLAS libraries before looking for them
+    import scipy.linalg  # noqa: F401
+
+    libs: set[str] = set()
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                path = line.split()[-1] if line.strip() else ""
+                low = path.lower()
+                if ".so" in low and ("openblas" in low or "mkl_rt" in low):
+                    libs.add(path)
+    except OSError:
+        pass
+    for path in sorted(libs):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_SETTERS:
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn(1)
+    _BLAS_LIMITED = True
+
+
 def execute_trial(trial: Trial) -> tuple[dict[str, Any], float]:
     """Run one trial (on whichever worker): its result dict and its wall time in seconds."""
+    single_threaded_blas()
     t0 = time.perf_counter()
     result = resolve_fn(trial.fn)(trial)
     if not isinstance(result, dict):
@@ -209,19 +254,41 @@ class InlineExecutor(Executor):
             yield i, result, wall
 
 
+def deterministic_env() -> dict[str, str]:
+    """Environment under which a worker computes bit-identical results whatever its heap layout.
+
+    numpy's SIMD loops (AVX2/AVX-512 dispatch) handle an array's unaligned head separately, so the order of
+    a floating-point reduction, and with it the last bits, depends on where the array happens to lie in
+    memory. The MPC-PID's closed loop amplifies such bits (on ``paper-table2`` up to a different outcome),
+    so trials run in worker processes started with numpy's runtime SIMD dispatch off (the baseline
+    instructions stay) and single-threaded BLAS. Must be set before numpy is imported: it applies to
+    processes started from here, not to this one.
+    """
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__ as dispatch
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__ as dispatch  # type: ignore[no-redef]
+    env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    if dispatch:
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(dispatch)
+    return env
+
+
 class ProcessExecutor(Executor):
-    """Local worker processes (one pool for the executor's lifetime)."""
+    """Local worker processes (one pool for the executor's lifetime), started under
+    :func:`deterministic_env` (this process's environment is updated so the workers inherit it)."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.description = f"local processes ({workers} workers)"
+        self.description = f"local processes ({workers} worker{'s' if workers > 1 else ''})"
         self._pool: cf.ProcessPoolExecutor | None = None
 
     def _get_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             import multiprocessing as mp
 
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("forkserver"))
+            os.environ.update(deterministic_env())
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
         return self._pool
 
     def close(self) -> None:
@@ -265,6 +332,16 @@ class DaskExecutor(Executor):
                 f"({type(exc).__name__})") from None
         n = len(self.client.scheduler_info().get("workers", {}))
         self.description = f"dask distributed {address} ({n} workers)"
+        self.warnings: list[str] = []
+        want = deterministic_env().get("NPY_DISABLE_CPU_FEATURES")
+        if want:
+            envs = self.client.run(_npy_disabled_features)
+            bad = sorted(w for w, v in envs.items() if v != want)
+            if bad:
+                self.warnings.append(
+                    f"{len(bad)} of {len(envs)} Dask workers were not started with NPY_DISABLE_CPU_FEATURES="
+                    f"'{want}': their MPC-PID results may differ in the last bits from a local run "
+                    "(see docs/reproduce.md)")
 
     def close(self) -> None:
         self.client.close()
@@ -290,15 +367,20 @@ class DaskExecutor(Executor):
             self.client.cancel(futures)
 
 
+def _npy_disabled_features() -> str | None:
+    return os.environ.get("NPY_DISABLE_CPU_FEATURES")
+
+
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
-    """Inline (workers=1), local processes (default: one per core) or a Dask scheduler."""
+    """Local worker processes (default: one per core; also for 1, so every trial runs under
+    :func:`deterministic_env`) or a Dask scheduler."""
     if scheduler:
         return DaskExecutor(scheduler)
     if workers is None:
         workers = os.cpu_count() or 1
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    return InlineExecutor() if workers == 1 else ProcessExecutor(workers)
+    return ProcessExecutor(workers)
 
 
 def run_trials(trials: Sequence[Trial], store: TrialStore, executor: Executor, *, progress: bool = True,

@@ -52,6 +52,12 @@ TABLE4_ROWS: dict[str, dict[str, float]] = {
     "50 ms latency": {"latency_s": 0.050},
 }
 
+#: Applied to every trial's parameters. The MPC-PID treats a solve slower than ``mpc.max_solve_time_s``
+#: (wall clock) as a time-out and falls back: right in real-time flight, but in a simulation it makes the
+#: result depend on the machine's load at that instant (and on the executor), so the study lifts the
+#: deadline. Computation time is not part of the simulated loop; fallbacks for other reasons still count.
+SIM_OVERRIDES: dict[str, Any] = {"mpc": {"max_solve_time_s": 10.0}}
+
 SEED_TABLE4 = 10_000
 SEED_ARPI = 20_000
 SEED_SINGLE = 30_000
@@ -166,7 +172,7 @@ def make_trial(
         study=study,
         label=f"{label}|{spec.label}",
         params_name=params.name,
-        params=merge(params_as_dict(params), spec.overrides),
+        params=merge(merge(params_as_dict(params), SIM_OVERRIDES), spec.overrides),
         controller=spec.kind,
         switches=dict(spec.switches),
         scenario=dict(scenario),
@@ -955,16 +961,15 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                 )
         for lab in labels:
             b = stats["baseline"][lab][0]
-            d2, l5 = stats["+100% drag"][lab][0], stats["50 ms latency"][lab][0]
-            ok = (d2 > b and l5 > b) if all(map(math.isfinite, (b, d2, l5))) else None
-            add(
-                f"Drag and latency increase the RMSE ({lab})",
-                "V.F text",
-                "yes",
-                set_name,
-                f"baseline {_fmt(b)}, +100% drag {_fmt(d2)}, 50 ms {_fmt(l5)} deg",
-                ok,
-            )
+            d1, d2 = stats["+50% drag"][lab][0], stats["+100% drag"][lab][0]
+            l1, l3, l5 = (stats[f"{x} ms latency"][lab][0] for x in (10, 30, 50))
+            ok = (d1 > b and d2 > b) if all(map(math.isfinite, (b, d1, d2))) else None
+            add(f"Drag increases the RMSE ({lab})", "V.F text", "yes (1.01 -> 2.61 -> 4.87 deg for MPC-PID)",
+                set_name, f"baseline {_fmt(b)}, +50% {_fmt(d1)}, +100% {_fmt(d2)} deg", ok)
+            ok = (l1 > b and l3 > b and l5 > b) if all(map(math.isfinite, (b, l1, l3, l5))) else None
+            add(f"Latency increases the RMSE ({lab})", "V.F text", "yes (1.01 -> 2.15 -> 2.89 -> 3.09 deg for "
+                "MPC-PID)", set_name, f"baseline {_fmt(b)}, 10 ms {_fmt(l1)}, 30 ms {_fmt(l3)}, 50 ms {_fmt(l5)} deg",
+                ok)
             m7 = stats["-30% mass"][lab][0]
             ok = (m7 < b) if all(map(math.isfinite, (b, m7))) else None
             add(
