@@ -169,9 +169,26 @@ class InputDelayPredictor:
 
         One product with the propagator's stacked matrix for this pattern of piece lengths (cached).
         """
-        segs = self.segments(t_from_s, t_to_s)
-        if not segs:
+        if t_to_s <= t_from_s:
             return x
-        key = tuple([int(round(h * 1e9)) for h, _ in segs])
-        mat = propagator.stacked(key)
-        return mat.dot(np.concatenate([x, *[u for _, u in segs], _ONE]))
+        # one backward pass over the (short) buffer: the pieces from t_to back to t_from
+        d = self.delay_s
+        lens: list[int] = []
+        us: list[np.ndarray] = []
+        t = t_to_s
+        u_start = self.u_default
+        for ts, uj in reversed(self._buf):
+            te = ts + d
+            if te >= t_to_s - 1e-12:
+                continue  # takes effect only after the window
+            if te <= t_from_s + 1e-12:
+                u_start = uj  # in effect at t_from
+                break
+            lens.append(int(round((t - te) * 1e9)))
+            us.append(uj)
+            t = te
+        lens.append(int(round((t - t_from_s) * 1e9)))
+        us.append(u_start)
+        lens.reverse()
+        us.reverse()
+        return propagator.stacked(tuple(lens)).dot(np.concatenate([x, *us, _ONE]))

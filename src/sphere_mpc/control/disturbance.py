@@ -51,11 +51,13 @@ class DisturbanceDetector:
         self.estimate = np.zeros(N_CHANNELS)
         self.fired = np.zeros(N_CHANNELS, dtype=bool)
         self.fire_count = 0
+        self.active = False  # some estimate is non-zero
 
     def reset(self) -> None:
         self.estimate = np.zeros(N_CHANNELS)
         self.fired = np.zeros(N_CHANNELS, dtype=bool)
         self.fire_count = 0
+        self.active = False
 
     def update(self, residual: np.ndarray) -> np.ndarray:
         """Feed this cycle's residual ``measured - predicted`` on [z_dot, p, q, r]; return the estimate.
@@ -66,14 +68,19 @@ class DisturbanceDetector:
             return np.zeros(N_CHANNELS)
         res = np.asarray(residual, dtype=float)
         if float(np.abs(res).max()) <= self.threshold:  # quiet cycle (NaN compares False: handled below)
-            self.fired = np.zeros(N_CHANNELS, dtype=bool)
-            self.estimate *= self.decay
+            if self.active:
+                self.fired = np.zeros(N_CHANNELS, dtype=bool)
+                self.estimate *= self.decay
+                if float(np.abs(self.estimate).max()) < 1e-12:
+                    self.estimate[:] = 0.0
+                    self.active = False
             return self.estimate.copy()
         fire = np.isfinite(res) & (np.abs(res) > self.threshold)
         self.fired = fire
         if fire.any():
             self.fire_count += 1
         self.estimate = np.where(fire, res, self.estimate * self.decay)
+        self.active = True
         return self.estimate.copy()
 
     def prediction_term(self, cycles_per_step: float) -> np.ndarray:

@@ -160,6 +160,14 @@ class MpcResult:
             return self._src[1].M.dot(self._src[2][:N_INPUTS])
         return self.plan[0].copy()
 
+    def input_and_rates(self, k: int) -> np.ndarray:
+        """``[plan[0] (4); rates of x_{k+1} without the disturbance term (3)]`` as one (7,) array."""
+        if self._states is None and self._src is not None and self._src[0] == "fixed":
+            _, mpc, w, z = self._src
+            pz, pw = mpc._input_rate_blocks(k)
+            return pz.dot(z) + pw.dot(w)
+        return np.concatenate([self.first_input(), self.rates_at(k, include_disturbance=False)])
+
     def rates_at(self, k: int, include_disturbance: bool = True) -> np.ndarray:
         """Predicted body rates [p, q, r] at x_{k+1} (3,), optionally without the disturbance term."""
         if self._states is None and self._src is not None:
@@ -232,6 +240,8 @@ class LinearMPC:
         #: fixed model: if the unconstrained minimiser satisfies the rotor bounds it is the QP's optimum and
         #: DAQP is skipped for that cycle (exact; ``False`` calls DAQP every cycle)
         self.unconstrained_shortcut = True
+        #: fast-path cycles solved by the unconstrained check / by DAQP (for the benchmark)
+        self.counts = {"shortcut": 0, "daqp": 0}
         self._setup_fixed()
 
     # ----- building blocks -------------------------------------------------------------------------
@@ -434,9 +444,11 @@ class LinearMPC:
             w = self._k_stack.dot(z)  # unconstrained minimiser -H^-1 f
             if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                 # feasible, hence the optimum of the convex QP (the first step of any active-set method)
+                self.counts["shortcut"] += 1
                 return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
                                  ("fixed", self, w, z.copy()))
         f = self._g_stack.dot(z)
+        self.counts["daqp"] += 1
         solver = self._solvers.get("fixed")
         try:
             if solver is None:
@@ -501,8 +513,10 @@ class LinearMPC:
             except np.linalg.LinAlgError:
                 w = None
             if w is not None and w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
+                self.counts["shortcut"] += 1
                 return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
                                  ("rollout", self, w, *src_tail))
+        self.counts["daqp"] += 1
         solver = self._solvers.get("relin")
         try:
             if solver is None:
@@ -524,6 +538,21 @@ class LinearMPC:
                                 iterations=int(info.get("iterations", 0)))
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("rollout", self, w, *src_tail))
+
+    def _input_rate_blocks(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(P_z (7 x 17), P_w (7 x 4N)): ``[u_0; rates_{k+1}] = P_z z + P_w w`` (no disturbance term)."""
+        key = -1 - k
+        blk = self._rate_rows.get(key)
+        if blk is None:
+            _, rz_nd, rs = self._rate_blocks(k)
+            pz = np.zeros((7, rz_nd.shape[1]))
+            pz[4:] = rz_nd
+            pw = np.zeros((7, rs.shape[1]))
+            pw[:4, :N_INPUTS] = self.M
+            pw[4:] = rs
+            blk = (pz, pw)
+            self._rate_rows[key] = blk
+        return blk
 
     def _rate_blocks(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows of [T 0 Sd sc] (with and without the Sd columns) and of S for the rates of x_{k+1}."""

@@ -37,7 +37,7 @@ from .base import Command, CommandMode, ControllerStats, Measurement
 from .delay import InputDelayPredictor, SegmentPropagator
 from .disturbance import DisturbanceDetector
 from .mpc import LinearMPC, MpcResult, limit_blas_threads
-from .pid import tilt_compensate, wrap_angle
+from .pid import wrap_angle
 
 VARIANTS = ("mpc-pid", "mpc")
 
@@ -84,6 +84,10 @@ class MpcPidController:
         k = v.drag_torque_coeff_nm_s2 / v.thrust_coeff_n_s2
         self._torque_limit = (v.arm_length_m * span, v.arm_length_m * span, 2.0 * k * span)
         self.input_delay_s = 0.0
+        self._zero4 = np.zeros(4)
+        self._tilt = bool(params.pid.tilt_compensation)
+        self._thrust_lo, self._thrust_hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
+        self._rate_lim = float(params.pid.rate_limit_rad_s)
         self.stats = ControllerStats()
         self.reset()
 
@@ -95,6 +99,7 @@ class MpcPidController:
         self.mpc.reset()
         self._prev_x: np.ndarray | None = None
         self._prev_t: float | None = None
+        self._last_t: float | None = None
         self._plan: MpcResult | None = None
         self._plan_t: float = 0.0
         self.last_disturbance = np.zeros(4)
@@ -117,6 +122,11 @@ class MpcPidController:
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
             return self._last
         t0 = time.perf_counter()
+        if self._last_t is not None and t_s < self._last_t:
+            self.stats.log(t_s, "time went backwards; command buffer and detector cleared")
+            self.predictor.reset()
+            self._prev_x = self._prev_t = None
+        self._last_t = t_s
         e0, e1, e2 = measurement.euler_rad.tolist()
         w0, w1, w2 = measurement.rates_rad_s.tolist()
         yaw_ref = float(ref[3])
@@ -144,8 +154,12 @@ class MpcPidController:
         if self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t:
             xp = self.predictor.predict(prop, self._prev_x, self._prev_t, t_meas)
             self.detector.update(x[4:8] - xp[4:8])
-        dist = self.detector.prediction_term(self.step_s / self.period_s)
-        self.last_disturbance = dist
+        if self.detector.active:
+            dist = self.detector.prediction_term(self.step_s / self.period_s)
+            self.last_disturbance = dist
+        else:
+            dist = None  # no disturbance term: the plain QP
+            self.last_disturbance = self._zero4
         self._prev_x, self._prev_t = x, t_meas
         # eq. 8-11: state when the new command takes effect
         if self.delay_compensation:
@@ -158,7 +172,7 @@ class MpcPidController:
             res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
                             f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
         u0, rates = self._choose(t_s, res)
-        cmd = self._command(u0, rates, x0 if math.isfinite(x0.dot(x0)) else x)
+        cmd = self._command(u0, rates, x0)
         self.predictor.record(t_s, u0)
         self.predictor.prune(t_s)
         self.stats.solve_times_s.append(time.perf_counter() - t0)
@@ -170,18 +184,25 @@ class MpcPidController:
         """(wrench u0 (4,), desired body rates (3,)) from the solve, the shifted previous plan or hover."""
         la = self.lookahead
         if res.ok:
-            u0, rates = res.first_input(), self._tm_rates(res, la - 1)
-            if math.isfinite(u0.dot(u0) + rates.dot(rates)):
+            ur = res.input_and_rates(la - 1)  # u0 and Tm's rates (eq. 13) in one product
+            if math.isfinite(ur.dot(ur)):
                 self._plan, self._plan_t = res, t_s
-                return u0, rates
+                return ur[:4], ur[4:]
         self.stats.fallbacks += 1
         if self._plan is not None:
             k = int(math.floor((t_s - self._plan_t) / self.step_s + 1e-9))
             n = self._plan.plan.shape[0]
             if 0 <= k < n:
                 self.stats.log(t_s, f"mpc fallback: {res.status}; previous plan shifted by {k} step(s)")
-                return self._plan.plan[k].copy(), self._tm_rates(self._plan, min(k + la - 1, n - 1))
+                return self._finite_or_hover(t_s, self._plan.plan[k].copy(),
+                                             self._tm_rates(self._plan, min(k + la - 1, n - 1)))
         self.stats.log(t_s, f"mpc fallback: {res.status}; safe hover")
+        return self.u_hover.copy(), np.zeros(3)
+
+    def _finite_or_hover(self, t_s: float, u0: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if math.isfinite(u0.dot(u0) + rates.dot(rates)):
+            return u0, rates
+        self.stats.log(t_s, "non-finite command replaced by hover")
         return self.u_hover.copy(), np.zeros(3)
 
     @staticmethod
@@ -191,17 +212,16 @@ class MpcPidController:
         return res.rates_at(k, include_disturbance=False)
 
     def _command(self, u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray) -> Command:
-        """Build a finite, in-limit command from the chosen wrench and rates."""
-        if not math.isfinite(u0.dot(u0) + rates.dot(rates)):
-            self.stats.log(0.0 if self._prev_t is None else self._prev_t, "non-finite command replaced by hover")
-            u0, rates = self.u_hover.copy(), np.zeros(3)
-        if self.relinearize:
-            v = self.params.vehicle
-            thrust = min(max(float(u0[0]), 4 * v.rotor_thrust_min_n), 4 * v.rotor_thrust_max_n)
-        else:
-            thrust = tilt_compensate(self.params, float(u0[0]), float(x_at[1]), float(x_at[2]))
+        """Build an in-limit command from the chosen (finite) wrench and rates."""
+        thrust = float(u0[0])
+        if not self.relinearize and self._tilt:
+            # tilt compensation (the level model's thrust is the vertical component), as control.pid does
+            thrust /= max(math.cos(x_at[1]) * math.cos(x_at[2]), 0.5)
+            if not math.isfinite(thrust):  # a non-finite predicted attitude: no tilt compensation
+                thrust = float(u0[0])
+        thrust = min(max(thrust, self._thrust_lo), self._thrust_hi)
         if self.mode == CommandMode.RATES:
-            lim = self.params.pid.rate_limit_rad_s
+            lim = self._rate_lim
             r0, r1, r2 = rates.tolist()
             sp = np.array([min(max(r0, -lim), lim), min(max(r1, -lim), lim), min(max(r2, -lim), lim)])
         else:

@@ -1,0 +1,282 @@
+"""``sphere-mpc bench``: speed of one full MPC step against references measured in the same run.
+
+What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to one thread):
+
+``mpc_fixed``      one whole outer-loop step of :class:`~sphere_mpc.control.mpc_pid.MpcPidController`
+                   (measurement check, disturbance detector, delay prediction at 30 ms latency, condensed
+                   QP with N = 20 and the per-rotor limits, Tm, command) with the fixed hover model, over
+                   a few hundred states: the inputs a closed-loop 30 deg step and tracking run fed the
+                   controller, then the same with random perturbations (angles, rates, kicks that fire
+                   the detector). The QP goes to DAQP whenever the unconstrained minimiser violates a rotor
+                   limit (``qp_constrained_fraction`` of the cycles), else that minimiser is the optimum.
+``mpc_fixed_daqp`` the same with DAQP called every cycle (no unconstrained shortcut).
+``mpc_relin``      the same step re-linearised at the measured state every cycle (Algorithm 2 line 5).
+``cvxpy``          the same QP (same H, f, bounds, captured from the fixed-model steps) through CVXPY +
+                   OSQP, compiled once with ``cp.Parameter`` and warm-started; its solutions are checked
+                   against DAQP's (``cvxpy_max_plan_diff``).
+``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
+``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+import time
+
+import numpy as np
+
+from .control.base import Measurement
+from .control.mpc import limit_blas_threads
+from .control.mpc_pid import MpcPidController
+from .params import Params, load_params
+
+LATENCY_S = 0.030
+
+
+class _Recorder:
+    """Controller proxy that records what the simulator feeds the controller."""
+
+    def __init__(self, inner: MpcPidController) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.inner_rate_gains = inner.inner_rate_gains
+        self.voltage_compensation = inner.voltage_compensation
+        self.stats = inner.stats
+        self.calls: list[tuple[float, Measurement, np.ndarray]] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.stats = self.inner.stats
+
+    def set_input_delay(self, delay_s: float) -> None:
+        self.inner.set_input_delay(delay_s)
+
+    def update(self, t_s, measurement, reference):
+        self.calls.append((t_s, measurement, np.array(reference, dtype=float)))
+        return self.inner.update(t_s, measurement, reference)
+
+
+def _closed_loop_inputs(params: Params, n_per_run: int) -> list[tuple[float, Measurement, np.ndarray]]:
+    from .sim import Scenario, simulate
+
+    out = []
+    for sc in (Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=3.0, latency_s=LATENCY_S, seed=0),
+               Scenario(kind="tracking", axis="pitch", angle_deg=30.0, duration_s=6.0, latency_s=LATENCY_S,
+                        seed=1)):
+        rec = _Recorder(MpcPidController(params))
+        simulate(params, rec, sc)
+        off = out[-1][0] + 1.0 if out else 0.0  # one increasing clock over both runs
+        out.extend(_shift(c, off) for c in rec.calls[:n_per_run])
+    return out
+
+
+def _shift(call: tuple[float, Measurement, np.ndarray], dt_s: float) -> tuple[float, Measurement, np.ndarray]:
+    t, m, ref = call
+    return (t + dt_s, m._replace(t_s=m.t_s + dt_s), ref)
+
+
+def _perturbed(calls, rng: np.random.Generator) -> list[tuple[float, Measurement, np.ndarray]]:
+    """The same sequence with random perturbations of attitude and rates, and occasional kicks."""
+    out = []
+    t_off = calls[-1][0] + 1.0
+    for t, m, ref in calls:
+        kick = rng.random() < 0.05
+        rates = m.rates_rad_s + rng.normal(0.0, 0.3, 3) + (rng.normal(0.0, 3.0, 3) if kick else 0.0)
+        out.append((t + t_off, Measurement(t_s=m.t_s + t_off, euler_rad=m.euler_rad + rng.normal(0.0, 0.1, 3),
+                                           rates_rad_s=rates, z_m=m.z_m + rng.normal(0.0, 0.05),
+                                           vz_m_s=m.vz_m_s + rng.normal(0.0, 0.2), voltage_v=m.voltage_v), ref))
+    return out
+
+
+def _time_steps(ctrl: MpcPidController, calls, repeats: int) -> np.ndarray:
+    times = []
+    for _ in range(repeats):
+        ctrl.reset()
+        ctrl.set_input_delay(LATENCY_S)
+        for t, m, ref in calls:
+            t0 = time.perf_counter()
+            ctrl.update(t, m, ref)
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times)
+
+
+def _qp_instances(params: Params, calls):
+    """(x0, ref, d) of every fixed-model solve in the replay, and DAQP's first moves for them."""
+    ctrl = MpcPidController(params)
+    ctrl.set_input_delay(LATENCY_S)
+    captured = []
+    real = ctrl.mpc.solve
+
+    def solve(x, reference, **kw):
+        res = real(x, reference, **kw)
+        d = kw.get("disturbance")
+        captured.append((np.array(x), np.array(reference), np.zeros(4) if d is None else np.array(d),
+                         res.plan.copy() if res.ok else None))
+        return res
+
+    ctrl.mpc.solve = solve
+    for t, m, ref in calls:
+        ctrl.update(t, m, ref)
+    return ctrl.mpc, captured
+
+
+def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
+    import cvxpy as cp
+
+    g = mpc._g_stack  # f = G [x; r; d; 1]
+    h = mpc._fixed["H"]
+    nu = h.shape[0]
+    lh = np.linalg.cholesky(h)
+    w = cp.Variable(nu)
+    zpar = cp.Parameter(g.shape[1])
+    # 0.5 w'Hw + f'w with H = L L'
+    prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(lh.T @ w) + (g @ zpar) @ w),
+                      [w >= mpc._f_lo, w <= mpc._f_hi])
+    times, diffs = [], []
+    for rep in range(repeats):
+        for x, ref, d, plan in instances:
+            zpar.value = np.concatenate([x, ref, d, [1.0]])
+            t0 = time.perf_counter()
+            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000)
+            times.append(time.perf_counter() - t0)
+            if rep == 0 and plan is not None and w.value is not None:
+                diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ mpc.M.T - plan))))
+    return np.asarray(times), (max(diffs) if diffs else math.nan)
+
+
+def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
+    k_first, _ = mpc.unconstrained_gain()
+    k_first = np.ascontiguousarray(k_first)
+    zs = [np.concatenate([x, ref, d, [1.0]]) for x, ref, d, _ in instances]
+    times = []
+    for _ in range(repeats):
+        for z in zs:
+            t0 = time.perf_counter()
+            k_first.dot(z)
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times)
+
+
+def _sim_rtf(params: Params, controller: str, duration_s: float) -> float:
+    from .control import make_controller
+    from .sim import Scenario, simulate
+
+    simulate(params, make_controller(controller, params), Scenario(duration_s=0.2))  # JIT warm-up
+    sc = Scenario(kind="tracking", duration_s=duration_s, seed=0)
+    walls = [simulate(params, make_controller(controller, params), sc).wall_time_s for _ in range(3)]
+    return duration_s / min(walls)
+
+
+def _machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import os
+
+    import daqp  # noqa: F401
+
+    versions = {}
+    for mod in ("numpy", "scipy", "cvxpy", "osqp", "numba"):
+        try:
+            versions[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - a missing optional module is reported, not fatal
+            versions[mod] = None
+    try:
+        from importlib.metadata import version
+
+        versions["daqp"] = version("daqp")
+    except Exception:  # noqa: BLE001
+        versions["daqp"] = None
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
+            "cpu_count": os.cpu_count(), "versions": versions}
+
+
+def _us(a: np.ndarray) -> tuple[float, float]:
+    return float(np.median(a) * 1e6), float(np.percentile(a, 99) * 1e6)
+
+
+def run_bench(quick: bool = False, params: Params | None = None) -> dict:
+    """Run the benchmark; returns the JSON-able result dict (see the module docstring)."""
+    limit_blas_threads(1)
+    params = load_params() if params is None else params
+    n_per_run = 60 if quick else 150
+    repeats = 1 if quick else 5
+    rng = np.random.default_rng(0)
+    calls = _closed_loop_inputs(params, n_per_run)
+    calls = calls + _perturbed(calls, rng)
+    fixed = MpcPidController(params)
+    t_fixed = _time_steps(fixed, calls, repeats)
+    n_shortcut = fixed.mpc.counts["shortcut"]
+    n_daqp = fixed.mpc.counts["daqp"]
+    daqp_every = MpcPidController(params)
+    daqp_every.mpc.unconstrained_shortcut = False
+    t_daqp = _time_steps(daqp_every, calls, repeats)
+    relin = MpcPidController(params, relinearize=True)
+    t_relin = _time_steps(relin, calls, 1 if quick else 2)
+    mpc, instances = _qp_instances(params, calls)
+    inst = instances[: (40 if quick else len(instances))]
+    t_cvx, cvx_diff = _cvxpy_times(mpc, inst, 1)
+    t_cf = _closed_form_times(mpc, instances, repeats)
+    sim_s = 2.0 if quick else 10.0
+    out: dict = {}
+    out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"] = _us(t_fixed)
+    out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"] = _us(t_daqp)
+    out["mpc_relin_us_median"], out["mpc_relin_us_p99"] = _us(t_relin)
+    out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
+    out["closed_form_us_median"], _ = _us(t_cf)
+    out["speedup_vs_cvxpy"] = out["cvxpy_us_median"] / out["mpc_fixed_us_median"]
+    out["speedup_vs_cvxpy_daqp_every_cycle"] = out["cvxpy_us_median"] / out["mpc_fixed_daqp_us_median"]
+    out["fixed_over_closed_form"] = out["mpc_fixed_us_median"] / out["closed_form_us_median"]
+    out["qp_constrained_fraction"] = n_daqp / max(1, n_daqp + n_shortcut)
+    out["detector_fired_cycles"] = int(fixed.detector.fire_count)
+    out["fallbacks"] = int(fixed.stats.fallbacks + relin.stats.fallbacks)
+    out["cvxpy_max_plan_diff"] = cvx_diff
+    out["states"] = len(calls)
+    out["horizon"] = params.mpc.horizon
+    out["latency_ms"] = LATENCY_S * 1000.0
+    out["sim_pid_rtf"] = _sim_rtf(params, "pid", sim_s)
+    out["sim_mpc_pid_rtf"] = _sim_rtf(params, "mpc-pid", sim_s)
+    out["sim_duration_s"] = sim_s
+    out["quick"] = quick
+    out["machine"] = _machine()
+    return out
+
+
+def add_arguments(parser) -> None:
+    """Arguments of ``sphere-mpc bench``."""
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="fewer states and a 2 s simulation (smoke run)")
+
+
+def main(args) -> int:
+    """Entry point of ``sphere-mpc bench``; returns the exit status."""
+    res = run_bench(quick=bool(getattr(args, "quick", False)))
+    if getattr(args, "json", False):
+        print(json.dumps(res))
+        return 0
+    rows = [("MPC step, fixed model (median / p99)", f"{res['mpc_fixed_us_median']:.1f} / "
+                                                      f"{res['mpc_fixed_us_p99']:.1f} us"),
+            ("  same, DAQP every cycle", f"{res['mpc_fixed_daqp_us_median']:.1f} / "
+                                         f"{res['mpc_fixed_daqp_us_p99']:.1f} us"),
+            ("MPC step, re-linearised", f"{res['mpc_relin_us_median']:.1f} / {res['mpc_relin_us_p99']:.1f} us"),
+            ("CVXPY + OSQP, same QP", f"{res['cvxpy_us_median']:.0f} us"),
+            ("closed-form gain (floor)", f"{res['closed_form_us_median']:.2f} us"),
+            ("speed-up vs CVXPY", f"x{res['speedup_vs_cvxpy']:.0f} (DAQP every cycle "
+                                  f"x{res['speedup_vs_cvxpy_daqp_every_cycle']:.0f})"),
+            ("cycles with active rotor limits", f"{100 * res['qp_constrained_fraction']:.0f} %"),
+            ("simulation RTF, PID / MPC-PID", f"{res['sim_pid_rtf']:.0f}x / {res['sim_mpc_pid_rtf']:.0f}x"),
+            ("machine", res["machine"]["cpu"])]
+    width = max(len(r[0]) for r in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}", file=sys.stdout)
+    return 0
+
