@@ -586,13 +586,20 @@ class Table4Study(Study):
         n = self.ctx.cfg.table4_trials
         it = iter(results)
         stats: dict[str, dict[str, tuple[float, float, int]]] = {}
+        raw: dict[str, dict[str, list[float]]] = {}
         for row in TABLE4_ROWS:
-            stats[row] = {}
+            stats[row], raw[row] = {}, {}
             for s in self.specs:
-                stats[row][s.label] = mean_sd([num(next(it), "rmse_deg") for _ in range(n)])
+                raw[row][s.label] = [num(next(it), "rmse_deg") for _ in range(n)]
+                stats[row][s.label] = mean_sd(raw[row][s.label])
+        labels = [s.label for s in self.specs]
+        paired = [lab for lab in labels if lab != "MPC-PID"] if "MPC-PID" in labels else []
         cols = ["condition"]
         for s in self.specs:
             cols += [f"{s.label} mean", f"{s.label} SD", f"{s.label} n"]
+        for lab in paired:
+            cols += [f"MPC-PID minus {lab}: paired mean", f"MPC-PID minus {lab}: paired SD",
+                     f"MPC-PID lower than {lab} (trials)"]
         cols += [
             "lowest (ours)",
             "paper (real flight) MPC-PID mean",
@@ -610,6 +617,12 @@ class Table4Study(Study):
                 s.label: stats[row][s.label][0] for s in self.specs if math.isfinite(stats[row][s.label][0])
             }
             d["lowest (ours)"] = min(means, key=means.get) if means else ""
+            for lab in paired:  # same seeds, so the per-seed difference removes the reference's spread
+                diffs = [a - b for a, b in zip(raw[row]["MPC-PID"], raw[row][lab], strict=True)]
+                m, sd, _ = mean_sd(diffs)
+                wins = sum(1 for x in diffs if math.isfinite(x) and x < 0)
+                d.update({f"MPC-PID minus {lab}: paired mean": m, f"MPC-PID minus {lab}: paired SD": sd,
+                          f"MPC-PID lower than {lab} (trials)": f"{wins}/{len(diffs)}"})
             (pm, psd), (qm, qsd) = PAPER_TABLE4[row]
             d.update(
                 {
@@ -622,6 +635,7 @@ class Table4Study(Study):
             rows.append(d)
         self.numbers = {"stats": stats, "labels": [s.label for s in self.specs]}
         fmts = {c: ".2f" for c in cols if c.endswith(("mean", "SD"))}
+        fmts.update({c: ".3f" for c in cols if "paired" in c})
         suffix = "" if self.params is self.ctx.main else f"_{self.params.name}"
         name = f"table4_model_uncertainty{suffix}"
         c = self.ctx.cfg
@@ -631,8 +645,9 @@ class Table4Study(Study):
                 f"{n} seeded tracking trials per row and controller (seeded random roll steps within ±"
                 f"{c.tracking_deg:g}°, {c.tracking_s:g} s each; the same seeds in every row and for "
                 "every controller). "
-                "Angle RMSE in degrees, mean ± SD over the trials. Only the plant changes: drag and "
-                "mass scale the "
+                "Angle RMSE in degrees, mean ± SD over the trials (the SD is mostly the spread of the seeded "
+                "references; the paired columns take the per-seed difference, which removes it). Only the "
+                "plant changes: drag and mass scale the "
                 "simulated vehicle, latency sits on the outer-loop link; the controllers keep the "
                 "nominal model. "
                 "The paper's columns are its real-flight numbers, not simulation, shown for reference only."
