@@ -402,8 +402,7 @@ class SitlFlightController:
 
             value = [0.0, 0.0, 0.0]
             value[axis] = jump
-            row = Disturbance("rate_jump", self.sim.t_s, tuple(value)).row()
-            self.sim.events = np.vstack([self.sim.events, row[None, :]])
+            self.sim.inject_disturbance(Disturbance("rate_jump", self.sim.t_s, tuple(value)))
             self.stats.injections += 1
             self.event(now, "INJECTED", f"collision: body rate {'pqr'[axis]} +{math.degrees(jump):.0f} deg/s",
                        severity=mavlink2.MAV_SEVERITY_NOTICE)

@@ -243,6 +243,10 @@ class VehicleSim:
         """Make ``command`` the setpoint now (it takes effect at the next inner tick)."""
         self.push_command(command, self.t_s)
 
+    def inject_disturbance(self, disturbance: Disturbance) -> None:
+        """Schedule a disturbance at run time (e.g. a collision commanded over the link)."""
+        self.events = np.vstack([self.events, disturbance.row()[None, :]])
+
     def set_rate_gains(self, rate_gains) -> None:
         set_rate_gains(self.F, rate_gains)
 
