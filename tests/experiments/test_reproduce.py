@@ -139,6 +139,21 @@ def test_dask_local_cluster_gives_byte_identical_tables(tiny_run, tmp_path, monk
     assert _tables(tmp_path / "dask") == _tables(out)
 
 
+def test_params_file_is_the_main_set_and_printed_back(tmp_path):
+    f = tmp_path / "heavy.toml"
+    f.write_text('base = "paper-corrected"\nname = "heavy"\n[vehicle]\nmass_kg = 1.4\n')
+    cfg = StudyConfig(quick=True, table4_trials=1, arpi_trials=1, tracking_s=1.0, step_s=1.0, disturbance_s=1.5,
+                      voltage_s=1.0, delay_steps=(0,), tune_budget=1, tune_batch=1, tune_seeds=(1,))
+    with ProcessExecutor(2) as ex:
+        run_pipeline(tmp_path / "r", cfg, str(f), ex, progress=False)
+    m = json.loads((tmp_path / "r" / "manifest.json").read_text())
+    assert m["parameter_sets"] == ["heavy", "paper-table2"]
+    assert "mass_kg = 1.4" in m["params"]["heavy"]
+    docs = [d for d in _stored(tmp_path / "r") if d["trial"]["params_name"] == "heavy"]
+    assert docs and all(d["trial"]["params"]["vehicle"]["mass_kg"] == 1.4 for d in docs)
+    assert all(d["trial"]["params"]["mpc"]["max_solve_time_s"] == 10.0 for d in docs)
+
+
 def _one_line_exit2(argv, capsys):
     rc = cli_main(argv)
     err = capsys.readouterr().err.strip().splitlines()

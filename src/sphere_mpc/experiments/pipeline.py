@@ -27,6 +27,7 @@ from .studies import (
     SEED_ARPI,
     SEED_SINGLE,
     SEED_TABLE4,
+    SIM_OVERRIDES,
     TUNED_LABEL,
     ArpiStudy,
     Context,
@@ -273,6 +274,7 @@ def run_pipeline(
             "table4": "plant-only scaling of drag (all drag coefficients) and mass; controllers keep the "
             "nominal model",
             "arpi": ARPI_DEFINITION,
+            "sim_overrides": SIM_OVERRIDES,
         },
     }
     intro = [
@@ -300,6 +302,10 @@ def run_pipeline(
         "PID with "
         "gains tuned by Optuna on disjoint training seeds; MPC-PID = the paper's MPC-PID with delay "
         "compensation and disturbance suppression.",
+        "Simulation choices (see docs/paper-notes.md): latency sits on the link between the outer loop and the "
+        "flight controller for every controller (one delay step = one 10 ms control period); Table IV scales the "
+        "simulated plant only; the MPC-PID's wall-clock solve deadline is lifted in every trial "
+        f"({SIM_OVERRIDES}) so that results do not depend on the machine's load.",
         *notes,
     ]
     report = Report(
