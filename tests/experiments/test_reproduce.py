@@ -233,3 +233,17 @@ def test_quick_cli_meets_the_acceptance_budget(tmp_path):
     assert wall <= 120
     html = (tmp_path / "report.html").read_text()
     assert len(re.findall(r'<img[^>]+src="data:image', html)) >= 6
+
+
+def test_without_mpc_pid_the_report_says_not_tested(tmp_path, monkeypatch):
+    import sphere_mpc.experiments.pipeline as pl
+
+    monkeypatch.setattr(pl, "probe_controllers", lambda params: ({"pid"}, ["controller 'mpc-pid' is not available"]))
+    with InlineExecutor() as ex:
+        o = run_pipeline(tmp_path, TINY, None, ex, progress=False)
+    assert o.missing_controllers == ["controller 'mpc-pid' is not available"]
+    verdicts = {(c["claim"], c["params"]): c["verdict"] for c in o.claims}
+    assert verdicts[("MPC-PID has a lower angle RMSE than PID in every Table IV row", "paper-corrected")] == \
+        "not tested"
+    assert not [d for d in _stored(tmp_path) if d["trial"]["controller"] == "mpc-pid"]
+    assert "not available" in (tmp_path / "report.html").read_text()

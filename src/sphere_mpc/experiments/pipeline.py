@@ -53,6 +53,7 @@ class Outcome:
     stats: RunStats
     report: Report
     claims: list[dict[str, Any]] = field(default_factory=list)
+    missing_controllers: list[str] = field(default_factory=list)
 
 
 def probe_controllers(params: Params) -> tuple[set[str], list[str]]:
@@ -312,4 +313,4 @@ def run_pipeline(
         title="sphere-mpc: does the paper's claim hold?", intro=intro, sections=sections, manifest=manifest
     )
     write_report(report, out)
-    return Outcome(out=out, wall_s=wall, stats=stats, report=report, claims=claims)
+    return Outcome(out=out, wall_s=wall, stats=stats, report=report, claims=claims, missing_controllers=cnotes)

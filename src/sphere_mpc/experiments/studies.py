@@ -960,7 +960,8 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                 add(
                     f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row",
                     "Table IV, V.F",
-                    "8/8 rows (real flight; vs the Table III PID)",
+                    "8/8 rows (real flight, vs its PID)" if pid_label == "PID"
+                    else "(the paper has no tuned PID; vs its PID: 8/8 rows)",
                     set_name,
                     ours,
                     (len(wins) == 8) if fin else None,
@@ -974,23 +975,30 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                     "controller not available",
                     None,
                 )
+        def paper_seq(lab: str, conds: Sequence[str]) -> str:
+            idx = {"MPC-PID": 0, "PID": 1}.get(lab)
+            if idx is None:
+                return "yes (no tuned PID in the paper)"
+            return "yes (" + " -> ".join(f"{PAPER_TABLE4[c][idx][0]:g}" for c in conds) + " deg)"
+
         for lab in labels:
             b = stats["baseline"][lab][0]
             d1, d2 = stats["+50% drag"][lab][0], stats["+100% drag"][lab][0]
             l1, l3, l5 = (stats[f"{x} ms latency"][lab][0] for x in (10, 30, 50))
             ok = (d1 > b and d2 > b) if all(map(math.isfinite, (b, d1, d2))) else None
-            add(f"Drag increases the RMSE ({lab})", "V.F text", "yes (1.01 -> 2.61 -> 4.87 deg for MPC-PID)",
-                set_name, f"baseline {_fmt(b)}, +50% {_fmt(d1)}, +100% {_fmt(d2)} deg", ok)
+            add(f"Drag increases the RMSE ({lab})", "V.F text",
+                paper_seq(lab, ("baseline", "+50% drag", "+100% drag")), set_name,
+                f"baseline {_fmt(b)}, +50% {_fmt(d1)}, +100% {_fmt(d2)} deg", ok)
             ok = (l1 > b and l3 > b and l5 > b) if all(map(math.isfinite, (b, l1, l3, l5))) else None
-            add(f"Latency increases the RMSE ({lab})", "V.F text", "yes (1.01 -> 2.15 -> 2.89 -> 3.09 deg for "
-                "MPC-PID)", set_name, f"baseline {_fmt(b)}, 10 ms {_fmt(l1)}, 30 ms {_fmt(l3)}, 50 ms {_fmt(l5)} deg",
-                ok)
+            add(f"Latency increases the RMSE ({lab})", "V.F text",
+                paper_seq(lab, ("baseline", "10 ms latency", "30 ms latency", "50 ms latency")), set_name,
+                f"baseline {_fmt(b)}, 10 ms {_fmt(l1)}, 30 ms {_fmt(l3)}, 50 ms {_fmt(l5)} deg", ok)
             m7 = stats["-30% mass"][lab][0]
             ok = (m7 < b) if all(map(math.isfinite, (b, m7))) else None
             add(
                 f"Reducing the mass improves tracking ({lab})",
                 "V.F text",
-                "yes",
+                paper_seq(lab, ("baseline", "-30% mass")),
                 set_name,
                 f"-30% mass {_fmt(m7)} vs baseline {_fmt(b)} deg",
                 ok,
