@@ -79,15 +79,24 @@ def _shift(call: tuple[float, Measurement, np.ndarray], dt_s: float) -> tuple[fl
 
 
 def _perturbed(calls, rng: np.random.Generator) -> list[tuple[float, Measurement, np.ndarray]]:
-    """The same sequence with random perturbations of attitude and rates, and occasional kicks."""
+    """The same sequence with random perturbations and occasional kicks.
+
+    The perturbation is a first-order (AR(1)) random process with a 0.1 s correlation time, as tracking
+    errors and estimation errors of a disturbed flight are: attitude 1-sigma 0.05 rad (3 deg), body rates
+    0.15 rad/s, altitude 3 cm, vertical rate 0.1 m/s. In 5 % of the cycles a 2 rad/s (1-sigma) rate kick is
+    added on top, which fires the disturbance detector and drives the rotors into their limits.
+    """
     out = []
     t_off = calls[-1][0] + 1.0
+    sigma = np.array([0.05, 0.05, 0.05, 0.15, 0.15, 0.15, 0.03, 0.1])
+    a = math.exp(-0.01 / 0.1)
+    e = rng.normal(0.0, 1.0, 8) * sigma
     for t, m, ref in calls:
-        kick = rng.random() < 0.05
-        rates = m.rates_rad_s + rng.normal(0.0, 0.3, 3) + (rng.normal(0.0, 3.0, 3) if kick else 0.0)
-        out.append((t + t_off, Measurement(t_s=m.t_s + t_off, euler_rad=m.euler_rad + rng.normal(0.0, 0.1, 3),
-                                           rates_rad_s=rates, z_m=m.z_m + rng.normal(0.0, 0.05),
-                                           vz_m_s=m.vz_m_s + rng.normal(0.0, 0.2), voltage_v=m.voltage_v), ref))
+        e = a * e + math.sqrt(1.0 - a * a) * rng.normal(0.0, 1.0, 8) * sigma
+        kick = rng.normal(0.0, 2.0, 3) if rng.random() < 0.05 else 0.0
+        out.append((t + t_off, Measurement(t_s=m.t_s + t_off, euler_rad=m.euler_rad + e[0:3],
+                                           rates_rad_s=m.rates_rad_s + e[3:6] + kick, z_m=m.z_m + e[6],
+                                           vz_m_s=m.vz_m_s + e[7], voltage_v=m.voltage_v), ref))
     return out
 
 
@@ -140,7 +149,7 @@ def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
         for x, ref, d, plan in instances:
             zpar.value = np.concatenate([x, ref, d, [1.0]])
             t0 = time.perf_counter()
-            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000)
+            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polish=True)
             times.append(time.perf_counter() - t0)
             if rep == 0 and plan is not None and w.value is not None:
                 diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ mpc.M.T - plan))))

@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
+from scipy.linalg import solve_discrete_are
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model
@@ -333,6 +334,13 @@ class LinearMPC:
         self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         idx = np.arange(self.horizon)[:, None] - np.arange(self.horizon)[None, :]
         self._toeplitz_idx = np.where(idx >= 0, idx, self.horizon)
+        # flat gather index: Sy[4i + a, 4j + b] = cab[toeplitz[i, j], a, b]
+        nb = N_OUTPUTS * N_INPUTS
+        ii = np.arange(self.horizon * N_OUTPUTS)[:, None]
+        jj = np.arange(self.horizon * N_INPUTS)[None, :]
+        self._sy_flat_idx = (self._toeplitz_idx[ii // N_OUTPUTS, jj // N_INPUTS] * nb
+                             + (ii % N_OUTPUTS) * N_INPUTS + jj % N_INPUTS)
+        self._ur_map = np.tile(self.M.T @ self.R, (self.horizon, 1))  # (4N x 4): u_r -> stacked M'R u_r
         self._solvers: dict[str, daqp.Model] = {}
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -471,7 +479,7 @@ class LinearMPC:
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("fixed", self, w, z.copy()))
 
-    def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, ...]:
         """Output-row-only QP terms for a re-linearised model (no terminal cost, held reference).
 
         Returns ``(H, Fx, Fr_held, Fd, f0, Bw)``; the same QP as :meth:`_qp_terms` (tested), formed from
@@ -480,38 +488,41 @@ class LinearMPC:
         big_n, ny = self.horizon, N_OUTPUTS
         a = model.A
         bw = model.B.dot(self.M)
-        powers = np.empty((big_n + 1, N_STATES, N_STATES))
-        powers[0] = np.eye(N_STATES)
-        for k in range(1, big_n + 1):
-            powers[k] = a.dot(powers[k - 1])
-        cpow = powers[:, :ny, :]  # C A^k
+        # C A^k for k = 0..N by doubling: [P; P A^(2^j)] (log2 N products instead of N)
+        cpow = C_OUTPUT
+        apow = a
+        while cpow.shape[0] < (big_n + 1) * ny:
+            cpow = np.vstack([cpow, cpow.dot(apow)])
+            apow = apow.dot(apow)
+        cpow = cpow[:(big_n + 1) * ny].reshape(big_n + 1, ny, N_STATES)
         cpsum = np.cumsum(cpow[:big_n], axis=0)  # C sum_{i<=k} A^i
         cab = np.zeros((big_n + 1, ny, N_INPUTS))
-        cab[:big_n] = cpow[:big_n] @ bw
-        sy = cab[self._toeplitz_idx].transpose(0, 2, 1, 3).reshape(big_n * ny, big_n * N_INPUTS)
+        cab[:big_n] = cpow[:big_n].dot(bw)
+        sy = cab.ravel().take(self._sy_flat_idx).reshape(big_n * ny, big_n * N_INPUTS)
         ty = cpow[1:].reshape(big_n * ny, N_STATES)
         sdy = cpsum[:, :, 4:8].reshape(big_n * ny, 4)  # E selects z_dot, p, q, r
-        scy = cpsum.dot(model.offset).reshape(big_n * ny)
+        scy = cpsum.dot(offset).reshape(big_n * ny)
         wsy = self._w_stack[:, None] * sy
         wsyt = wsy.T
         h = sy.T.dot(wsy)
         h += self._rw_blk
-        h += h.T
+        h *= 2.0  # H = 2 (Sbar' Qbar Sbar + Rbar)
         nu = big_n * N_INPUTS
         return (h, 2.0 * wsyt.dot(ty), -2.0 * wsyt.reshape(nu, big_n, ny).sum(axis=1), 2.0 * wsyt.dot(sdy),
-                2.0 * wsyt.dot(scy) - 2.0 * np.tile(self.M.T.dot(self.R.dot(u_ref)), big_n), bw)
+                2.0 * wsyt.dot(scy) - 2.0 * self._ur_map.dot(u_ref), bw)
 
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:
-        h, fx, fr, fd, f0, bw = self._relin_terms(model, u_ref)
+        offset = model.offset
+        h, fx, fr, fd, f0, bw = self._relin_terms(model, u_ref, offset)
         f = fx.dot(x) + fr.dot(ref) + fd.dot(dist) + f0
-        src_tail = (model.A, bw, model.offset, self.E.dot(dist), x)
+        src_tail = (model.A, bw, offset, self.E.dot(dist), x)
         w = None
         if self.unconstrained_shortcut:
-            try:
-                w = -cho_solve(cho_factor(h, lower=True, check_finite=False), f, check_finite=False)
-            except np.linalg.LinAlgError:
-                w = None
+            c, info = dpotrf(h, lower=1, clean=0, overwrite_a=0)
+            if info == 0:
+                w, info = dpotrs(c, f, lower=1)
+                w = -w if info == 0 else None
             if w is not None and w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                 self.counts["shortcut"] += 1
                 return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
