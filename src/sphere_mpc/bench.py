@@ -14,14 +14,18 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
 ``cvxpy``          the same QP (same H, f, bounds, captured from the fixed-model steps) through CVXPY +
                    OSQP, compiled once with ``cp.Parameter`` and warm-started; its solutions are checked
                    against DAQP's (``cvxpy_max_plan_diff``).
+``osqp_direct``    the same QP through OSQP's own interface (set up once, ``q`` updated): the other compiled
+                   solver considered; DAQP was chosen by this measurement.
 ``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
 ``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -156,6 +160,49 @@ def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
     return np.asarray(times), (max(diffs) if diffs else math.nan)
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level prints to stdout (OSQP's polish messages) so ``--json`` stays one JSON object."""
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _osqp_direct_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
+    """The same QP straight through OSQP's own interface (set up once, q updated, warm-started)."""
+    import osqp
+    import scipy.sparse as sp
+
+    h = sp.csc_matrix(np.triu(mpc._fixed["H"]))
+    nu = h.shape[0]
+    solver = osqp.OSQP()
+    solver.setup(P=h, q=np.zeros(nu), A=sp.identity(nu, format="csc"), l=mpc._f_lo, u=mpc._f_hi,
+                 verbose=False, eps_abs=1e-7, eps_rel=1e-7, polish=True, warm_starting=True, max_iter=20000)
+    times, diffs = [], []
+    for rep in range(repeats):
+        for x, ref, d, plan in instances:
+            q = mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
+            t0 = time.perf_counter()
+            solver.update(q=q)
+            res = solver.solve()
+            times.append(time.perf_counter() - t0)
+            if rep == 0 and plan is not None and res.x is not None:
+                diffs.append(float(np.max(np.abs(res.x.reshape(-1, 4) @ mpc.M.T - plan))))
+    return np.asarray(times), (max(diffs) if diffs else math.nan)
+
+
 def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
     k_first, _ = mpc.unconstrained_gain()
     k_first = np.ascontiguousarray(k_first)
@@ -189,10 +236,6 @@ def _machine() -> dict:
                     break
     except OSError:
         pass
-    import os
-
-    import daqp  # noqa: F401
-
     versions = {}
     for mod in ("numpy", "scipy", "cvxpy", "osqp", "numba"):
         try:
@@ -233,7 +276,9 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     t_relin = _time_steps(relin, calls, 1 if quick else 2)
     mpc, instances = _qp_instances(params, calls)
     inst = instances[: (40 if quick else len(instances))]
-    t_cvx, cvx_diff = _cvxpy_times(mpc, inst, 1)
+    with _quiet_stdout():
+        t_cvx, cvx_diff = _cvxpy_times(mpc, inst, 1)
+        t_osqp, osqp_diff = _osqp_direct_times(mpc, instances, 1)
     t_cf = _closed_form_times(mpc, instances, repeats)
     sim_s = 2.0 if quick else 10.0
     out: dict = {}
@@ -241,6 +286,12 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"] = _us(t_daqp)
     out["mpc_relin_us_median"], out["mpc_relin_us_p99"] = _us(t_relin)
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
+    out["osqp_direct_us_median"], out["osqp_direct_us_p99"] = _us(t_osqp)
+    out["osqp_direct_max_plan_diff"] = osqp_diff
+    n_cl = len(calls) // 2  # first half: closed-loop inputs, second half: perturbed
+    per = t_fixed.reshape(repeats, len(calls))
+    out["mpc_fixed_closed_loop_us_median"] = float(np.median(per[:, :n_cl]) * 1e6)
+    out["mpc_fixed_perturbed_us_median"] = float(np.median(per[:, n_cl:]) * 1e6)
     out["closed_form_us_median"], _ = _us(t_cf)
     out["speedup_vs_cvxpy"] = out["cvxpy_us_median"] / out["mpc_fixed_us_median"]
     out["speedup_vs_cvxpy_daqp_every_cycle"] = out["cvxpy_us_median"] / out["mpc_fixed_daqp_us_median"]
@@ -278,6 +329,7 @@ def main(args) -> int:
                                          f"{res['mpc_fixed_daqp_us_p99']:.1f} us"),
             ("MPC step, re-linearised", f"{res['mpc_relin_us_median']:.1f} / {res['mpc_relin_us_p99']:.1f} us"),
             ("CVXPY + OSQP, same QP", f"{res['cvxpy_us_median']:.0f} us"),
+            ("OSQP direct, same QP", f"{res['osqp_direct_us_median']:.0f} us"),
             ("closed-form gain (floor)", f"{res['closed_form_us_median']:.2f} us"),
             ("speed-up vs CVXPY", f"x{res['speedup_vs_cvxpy']:.0f} (DAQP every cycle "
                                   f"x{res['speedup_vs_cvxpy_daqp_every_cycle']:.0f})"),
