@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 
 import cvxpy as cp
@@ -272,3 +273,11 @@ def test_fixed_path_lazy_rates_equal_full_prediction():
         np.testing.assert_allclose(fresh.first_input(), full.plan[0], atol=1e-9)
     # disturbance part is the Sdbar d rollout
     np.testing.assert_allclose(dstates.ravel(), mpc.prediction().Sdbar @ d, atol=1e-12)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps")
+def test_limit_blas_threads_finds_numpys_openblas():
+    from sphere_mpc.control.mpc import limit_blas_threads
+
+    np.ones((4, 4)) @ np.ones((4, 4))
+    assert limit_blas_threads(1) >= 1

@@ -595,16 +595,6 @@ class LinearMPC:
         return k_u[:N_INPUTS], k_u
 
 
-def safe_isfinite(*arrays: np.ndarray) -> bool:
-    """True if every array is all finite."""
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def limit_blas_threads(n_threads: int = 1) -> int:
     """Set the thread count of every OpenBLAS loaded in this process (numpy's and scipy's); returns how many.
 
@@ -619,8 +609,7 @@ def limit_blas_threads(n_threads: int = 1) -> int:
     done = 0
     try:
         with open("/proc/self/maps", encoding="utf-8") as fh:
-            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and line.rstrip().endswith(".so")
-                    or ("openblas" in line.lower() and ".so" in line)}
+            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and ".so" in line}
     except OSError:
         return 0
     for path in sorted(libs):
