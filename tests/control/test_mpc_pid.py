@@ -122,6 +122,18 @@ def test_solver_failure_falls_back_to_shifted_plan_then_hover(monkeypatch, varia
     assert any("safe hover" in e for e in c.stats.events) and any("shifted" in e for e in c.stats.events)
 
 
+def test_non_finite_predicted_state_falls_back(monkeypatch):
+    params = Params()
+    c = MpcPidController(params, input_delay_s=0.03)
+    assert c.predictor.delay_s == pytest.approx(0.03)
+    good = c.update(0.0, meas(0.0), REF)
+    monkeypatch.setattr(c.predictor, "predict", lambda *a, **k: np.full(8, np.nan))
+    cmds = [c.update(0.01 * k, meas(0.01 * k), REF) for k in range(1, 5)]
+    assert c.stats.fallbacks == 4
+    assert all(_in_limits(params, cmd) for cmd in [good, *cmds])
+    assert all("non-finite" in e for e in c.stats.events)
+
+
 def test_time_out_counts_as_fallback_and_stays_safe():
     params = replace(Params(), mpc=replace(Params().mpc, max_solve_time_s=1e-9))
     c = MpcPidController(params)

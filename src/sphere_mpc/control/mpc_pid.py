@@ -10,7 +10,8 @@ Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
 4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
    the measured state (Algorithm 2 line 5) with its affine term;
 5. ``Tm`` (eq. 13, DESIGN.md reading): the MPC's torques become desired body rates as the rates the
-   planned trajectory reaches ``lookahead_steps`` prediction steps ahead (through the model); the thrust
+   plan's inputs reach ``lookahead_steps`` prediction steps ahead through the model (the disturbance term
+   excluded: rejecting the actual disturbance is the inner rate loop's job); the thrust
    passes through, tilt-compensated ``1 / (cos phi cos theta)`` with the fixed level model (the
    re-linearised model already contains the tilt). Variant ``mpc`` sends the torques themselves
    (``CommandMode.TORQUES``, no inner rate PID).
@@ -45,14 +46,15 @@ VARIANTS = ("mpc-pid", "mpc")
 class MpcPidController:
     """The paper's MPC-PID (``variant="mpc-pid"``) or MPC torques to the mixer (``variant="mpc"``).
 
-    Switches default to ``params.mpc`` (None = take the configured value). Implements
+    Switches default to ``params.mpc`` (None = take the configured value); ``input_delay_s`` is the
+    configured command latency (``set_input_delay`` replaces it, e.g. with a measured one). Implements
     :class:`~sphere_mpc.control.base.Controller`.
     """
 
     def __init__(self, params: Params, variant: str = "mpc-pid", *, delay_compensation: bool | None = None,
                  suppression: bool | None = None, relinearize: bool | None = None,
                  voltage_compensation: bool | None = None, terminal_cost: bool | None = None,
-                 label: str | None = None) -> None:
+                 input_delay_s: float = 0.0, label: str | None = None) -> None:
         if variant not in VARIANTS:
             raise ConfigError(f"unknown MPC variant '{variant}' (known: {', '.join(VARIANTS)})")
         mp = params.mpc
@@ -83,12 +85,13 @@ class MpcPidController:
         span = v.rotor_thrust_max_n - v.rotor_thrust_min_n
         k = v.drag_torque_coeff_nm_s2 / v.thrust_coeff_n_s2
         self._torque_limit = (v.arm_length_m * span, v.arm_length_m * span, 2.0 * k * span)
-        self.input_delay_s = 0.0
         self._zero4 = np.zeros(4)
         self._tilt = bool(params.pid.tilt_compensation)
         self._thrust_lo, self._thrust_hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
         self._rate_lim = float(params.pid.rate_limit_rad_s)
         self.stats = ControllerStats()
+        self.input_delay_s = 0.0
+        self.set_input_delay(input_delay_s)  # from configuration; set_input_delay() overrides (measured)
         self.reset()
 
     # ----- contract --------------------------------------------------------------------------------
