@@ -319,6 +319,8 @@ class LinearMPC:
         self._g_stack = np.hstack([t["Fx"], t["Fr_held"], t["Fd"], t["f0"][:, None]])
         self._z = np.zeros(self._g_stack.shape[1])
         self._z[16] = 1.0
+        self._zero_d = np.zeros(len(DISTURBANCE_STATES))
+        self._one = np.ones(1)
         n_x = N_STATES * self.horizon
         # states = [T 0 Sd sc] [x; r; d; 1] + S w
         self._state_z = np.hstack([t["T"], np.zeros((n_x, N_OUTPUTS)), t["Sd"], t["sc"][:, None]])
@@ -439,22 +441,18 @@ class LinearMPC:
 
     def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
         """Fixed model, held reference, rotor bounds only: one product for f, then DAQP's update/solve."""
-        z = self._z
-        z[:8] = x
-        z[8:12] = ref
-        if dist is None:
-            z[12:16] = 0.0
-        else:
-            z[12:16] = dist
-        if not math.isfinite(z.dot(z)):
-            return self._failed("non-finite input", t0)
+        z = np.concatenate([x, ref, self._zero_d if dist is None else dist, self._one])  # [x; r; d; 1]
         if self.unconstrained_shortcut:
             w = self._k_stack.dot(z)  # unconstrained minimiser -H^-1 f
+            # NaN/inf anywhere in z reaches every element of w (0 * NaN = NaN), so passing both bounds also
+            # certifies finite input
             if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                 # feasible, hence the optimum of the convex QP (the first step of any active-set method)
                 self.counts["shortcut"] += 1
                 return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
-                                 ("fixed", self, w, z.copy()))
+                                 ("fixed", self, w, z))
+        if not math.isfinite(z.dot(z)):
+            return self._failed("non-finite input", t0)
         f = self._g_stack.dot(z)
         self.counts["daqp"] += 1
         solver = self._solvers.get("fixed")
@@ -477,7 +475,7 @@ class LinearMPC:
             return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
                                 iterations=int(info.get("iterations", 0)))
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
-                         info["iterations"], fval, None, ("fixed", self, w, z.copy()))
+                         info["iterations"], fval, None, ("fixed", self, w, z))
 
     def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, ...]:
         """Output-row-only QP terms for a re-linearised model (no terminal cost, held reference).
