@@ -21,7 +21,7 @@ from .. import __version__
 from ..errors import PhysicsWarning
 from ..params import Params, load_params, params_to_toml
 from .report import Figure, Report, Section, Table, figure_png, git_commit, write_report
-from .runner import Executor, RunStats, Trial, TrialStore, run_trials
+from .runner import Executor, RunStats, Trial, TrialStore, code_fingerprint, run_trials
 from .studies import (
     ARPI_DEFINITION,
     SEED_ARPI,
@@ -249,6 +249,7 @@ def run_pipeline(
         "package": "sphere-mpc",
         "version": __version__,
         "git_commit": git_commit(),
+        "code_fingerprint": code_fingerprint(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),

@@ -89,9 +89,34 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
 
 
+#: the source that determines a trial's result (a change to any of it must not reuse stored results)
+_RESULT_SOURCES = ("model", "control", "sim", "params.py", "errors.py", "experiments/trials.py",
+                   "experiments/metrics.py")
+_FINGERPRINT: str | None = None
+
+
+def code_fingerprint() -> str:
+    """SHA-256 over the package source that computes a trial (model, control, sim, params, trial function).
+
+    Part of every trial key besides the package version, so stored results are never reused after the code
+    that made them changed (during development the version string does not move).
+    """
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        root = Path(__file__).resolve().parent.parent
+        h = hashlib.sha256()
+        for rel in _RESULT_SOURCES:
+            p = root / rel
+            files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.exists() else []
+            for f in files:
+                h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+        _FINGERPRINT = h.hexdigest()
+    return _FINGERPRINT
+
+
 def trial_key(trial: Trial) -> str:
-    """SHA-256 of the canonical configuration, seed included, and the package version."""
-    doc = {"trial": trial.config(), "version": __version__}
+    """SHA-256 of the canonical configuration (seed included), the package version and the code fingerprint."""
+    doc = {"trial": trial.config(), "version": __version__, "code": code_fingerprint()}
     return hashlib.sha256(canonical_json(doc).encode()).hexdigest()
 
 
@@ -141,7 +166,8 @@ class TrialStore:
 
     def save(self, trial: Trial, result: Mapping[str, Any], wall_s: float) -> None:
         key = trial.key
-        doc = {"key": key, "version": __version__, "trial": trial.config(), "result": result,
+        doc = {"key": key, "version": __version__, "code": code_fingerprint(), "trial": trial.config(),
+               "result": result,
                "meta": {"wall_s": wall_s}}
         atomic_write_text(self.path(key), json.dumps(doc, sort_keys=True, indent=1))
 

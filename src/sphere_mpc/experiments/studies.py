@@ -890,7 +890,7 @@ class VoltageStudy(Study):
             )
         )
         plt = _plt()
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        fig, (a1, a3, a2) = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
         for s, r in zip(self.specs, results, strict=True):
             ser = _series(r)
             if ser is None:
@@ -900,11 +900,14 @@ class VoltageStudy(Study):
             a1.plot(ser["t_s"], ser["angle_deg"] - ser["ref_deg"], ls, color=col, lw=0.8, label=s.label)
             if "voltage_v" in ser:
                 a2.plot(ser["t_s"], ser["voltage_v"], ls, color=col, lw=0.8, label=s.label)
+            if "z_m" in ser:
+                a3.plot(ser["t_s"], ser["z_m"], ls, color=col, lw=0.8, label=s.label)
         a1.set_ylabel("roll error (deg)")
         a2.set_ylabel("battery voltage (V)")
+        a3.set_ylabel("altitude (m)")
         a2.set_xlabel("time (s)")
         a1.legend(fontsize=7)
-        for ax in (a1, a2):
+        for ax in (a1, a3, a2):
             ax.grid(alpha=0.3)
         sec.figures.append(
             Figure(

@@ -137,7 +137,8 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
             out["altitude_drift_m"] = _json_number(float(np.max(np.abs(z - z[0]))))
     if trial.series:
         idx = _downsample(np.arange(len(t)), SERIES_POINTS)
-        series = {"t_s": t[idx], "angle_deg": ang[idx], "ref_deg": ref[idx], "rate_deg_s": rate[idx]}
+        series = {"t_s": t[idx], "angle_deg": ang[idx], "ref_deg": ref[idx], "rate_deg_s": rate[idx],
+                  "z_m": np.asarray(res.z_m, dtype=float)[idx]}
         if hasattr(res, "voltage_v"):
             series["voltage_v"] = np.asarray(res.voltage_v, dtype=float)[idx]
         out["series"] = {k: [_json_number(float(x)) for x in v] for k, v in series.items()}
