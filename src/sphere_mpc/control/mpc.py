@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.linalg.lapack import dpotrf, dpotrs
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri
 
 from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model
@@ -320,6 +320,7 @@ class LinearMPC:
         self._z = np.zeros(self._g_stack.shape[1])
         self._z[16] = 1.0
         self._zero_d = np.zeros(len(DISTURBANCE_STATES))
+        self._eye_nu = np.eye(N_INPUTS * self.horizon)
         self._one = np.ones(1)
         n_x = N_STATES * self.horizon
         # states = [T 0 Sd sc] [x; r; d; 1] + S w
@@ -405,7 +406,7 @@ class LinearMPC:
                 f = t["Fx"] @ x + self._reference_term(t, ref, False) + t["Fd"] @ dist + t["f0"]
         a, bu, bl, sense = self._constraints(t, x, dist)
         try:
-            key = "relin" if relin else "fixed"
+            key = "relin-generic" if relin else "fixed-generic"
             solver = self._solvers.get(key)
             if solver is None:
                 solver = daqp.Model()
@@ -425,10 +426,10 @@ class LinearMPC:
                 solver.update(f=f)
             w, fval, flag, info = solver.solve()
         except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
-            self._solvers.pop("relin" if relin else "fixed", None)
+            self._solvers.pop("relin-generic" if relin else "fixed-generic", None)
             return self._failed(f"solver exception: {exc}", t0)
         if flag not in _DAQP_OK or not np.all(np.isfinite(w)):
-            self._solvers.pop("relin" if relin else "fixed", None)  # cold start next time
+            self._solvers.pop("relin-generic" if relin else "fixed-generic", None)  # cold start next time
             return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
                                 iterations=int(info.get("iterations", 0)))
         w = np.asarray(w)
@@ -515,36 +516,49 @@ class LinearMPC:
         h, fx, fr, fd, f0, bw = self._relin_terms(model, u_ref, offset)
         f = fx.dot(x) + fr.dot(ref) + fd.dot(dist) + f0
         src_tail = (model.A, bw, offset, self.E.dot(dist), x)
-        w = None
+        # H = L L' (LAPACK). Unconstrained minimiser first; if it violates a bound, DAQP solves the QP in
+        # v = L' w, where the Hessian is the identity (set up once, never refactored) and the rotor bounds
+        # become the general constraints lo <= L^-T v <= hi: only A and f change per cycle, which saves
+        # DAQP's O(n^3) refactorisation of a new H (the same QP, tested against CVXPY).
+        c, info = dpotrf(h, lower=1, clean=1, overwrite_a=0)
+        if info != 0:
+            return self._failed(f"re-linearised Hessian not positive definite (dpotrf {info})", t0)
         if self.unconstrained_shortcut:
-            c, info = dpotrf(h, lower=1, clean=0, overwrite_a=0)
+            w, info = dpotrs(c, f, lower=1)
             if info == 0:
-                w, info = dpotrs(c, f, lower=1)
-                w = -w if info == 0 else None
-            if w is not None and w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
-                self.counts["shortcut"] += 1
-                return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
-                                 ("rollout", self, w, *src_tail))
+                w = -w
+                if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
+                    self.counts["shortcut"] += 1
+                    return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
+                                     ("rollout", self, w, *src_tail))
+        if not math.isfinite(f.dot(f)):
+            return self._failed("non-finite input", t0)
+        linv, info = dtrtri(c, lower=1)
+        if info != 0:
+            return self._failed(f"re-linearised Hessian factor singular (dtrtri {info})", t0)
+        a_v = np.ascontiguousarray(linv.T)  # w = L^-T v
+        f_v = linv.dot(f)
         self.counts["daqp"] += 1
         solver = self._solvers.get("relin")
         try:
             if solver is None:
                 solver = daqp.Model()
-                flag, _ = solver.setup(h, f, self._a_empty, self._f_hi, self._f_lo, self._sense0)
+                flag, _ = solver.setup(self._eye_nu, f_v, a_v, self._f_hi, self._f_lo, self._sense0)
                 if flag < 0:
                     return self._failed(f"solver setup failed ({flag})", t0)
                 solver.settings = {"iter_limit": self.iter_limit}
                 self._solvers["relin"] = solver
             else:
-                solver.update(H=h, f=f)
-            w, fval, flag, info = solver.solve()
+                solver.update(A=a_v, f=f_v)
+            v, fval, flag, info = solver.solve()
         except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
             self._solvers.pop("relin", None)
             return self._failed(f"solver exception: {exc}", t0)
-        if (flag != 1 and flag != 2) or not math.isfinite(w.dot(w)):
+        if (flag != 1 and flag != 2) or not math.isfinite(v.dot(v)):
             self._solvers.pop("relin", None)
             return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
                                 iterations=int(info.get("iterations", 0)))
+        w = a_v.dot(v)
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("rollout", self, w, *src_tail))
 
