@@ -281,3 +281,18 @@ def test_limit_blas_threads_finds_numpys_openblas():
 
     np.ones((4, 4)) @ np.ones((4, 4))
     assert limit_blas_threads(1) >= 1
+
+
+@pytest.mark.slow
+def test_bench_quick_reports_the_contract_keys():
+    """``sphere-mpc bench`` smoke run: the JSON contract (no timing assertions: speed lives in the bench)."""
+    from sphere_mpc.bench import run_bench
+
+    res = run_bench(quick=True)
+    for key in ("mpc_fixed_us_median", "mpc_fixed_us_p99", "mpc_relin_us_median", "cvxpy_us_median",
+                "closed_form_us_median", "speedup_vs_cvxpy", "sim_pid_rtf", "sim_mpc_pid_rtf", "machine"):
+        assert key in res
+    assert res["speedup_vs_cvxpy"] == pytest.approx(res["cvxpy_us_median"] / res["mpc_fixed_us_median"])
+    assert 0.0 < res["qp_constrained_fraction"] < 1.0  # rotor limits active in part of the cycles
+    assert res["detector_fired_cycles"] > 0 and res["fallbacks"] == 0
+    assert res["cvxpy_max_plan_diff"] < 0.1 and res["osqp_direct_max_plan_diff"] < 0.1  # same QP
