@@ -153,7 +153,7 @@ def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
         for x, ref, d, plan in instances:
             zpar.value = np.concatenate([x, ref, d, [1.0]])
             t0 = time.perf_counter()
-            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polish=True)
+            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=True)
             times.append(time.perf_counter() - t0)
             if rep == 0 and plan is not None and w.value is not None:
                 diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ mpc.M.T - plan))))
@@ -189,14 +189,14 @@ def _osqp_direct_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]
     nu = h.shape[0]
     solver = osqp.OSQP()
     solver.setup(P=h, q=np.zeros(nu), A=sp.identity(nu, format="csc"), l=mpc._f_lo, u=mpc._f_hi,
-                 verbose=False, eps_abs=1e-7, eps_rel=1e-7, polish=True, warm_starting=True, max_iter=20000)
+                 verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True, max_iter=20000)
     times, diffs = [], []
     for rep in range(repeats):
         for x, ref, d, plan in instances:
             q = mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
             t0 = time.perf_counter()
             solver.update(q=q)
-            res = solver.solve()
+            res = solver.solve(raise_error=False)
             times.append(time.perf_counter() - t0)
             if rep == 0 and plan is not None and res.x is not None:
                 diffs.append(float(np.max(np.abs(res.x.reshape(-1, 4) @ mpc.M.T - plan))))
