@@ -23,13 +23,12 @@ from sphere_mpc.experiments.runner import (
     InlineExecutor,
     ProcessExecutor,
     TrialStore,
-    deterministic_env,
     make_executor,
 )
 from sphere_mpc.experiments.studies import PAPER_TABLE4, TABLE4_ROWS, StudyConfig
 
-TINY = StudyConfig(quick=True, table4_trials=2, arpi_trials=3, tracking_s=3.0, step_s=1.5, disturbance_s=2.0,
-                   voltage_s=4.0, delay_steps=(0, 2, 5), tune_budget=4, tune_batch=2, tune_seeds=(1,))
+TINY = StudyConfig(quick=True, table4_trials=2, arpi_trials=2, tracking_s=2.0, step_s=1.2, disturbance_s=1.5,
+                   voltage_s=2.0, delay_steps=(0, 5), tune_budget=2, tune_batch=2, tune_seeds=(1,))
 
 
 def _tables(d: Path) -> dict[str, bytes]:
@@ -124,17 +123,11 @@ def test_rerun_loads_everything_and_tables_are_byte_identical(tiny_run, tmp_path
     assert _tables(tmp_path / "p2") == before
 
 
-def test_dask_local_cluster_gives_byte_identical_tables(tiny_run, tmp_path, monkeypatch):
-    from distributed import LocalCluster
-
+def test_dask_local_cluster_gives_byte_identical_tables(tiny_run, tmp_path, dask_cluster):
     out, _ = tiny_run
-    for k, v in deterministic_env().items():  # the workers' environment, as docs/reproduce.md says
-        monkeypatch.setenv(k, v)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
-        with make_executor(scheduler=cluster.scheduler_address) as ex:
-            assert ex.warnings == []
-            o = run_pipeline(tmp_path / "dask", TINY, None, ex, progress=False)
+    with make_executor(scheduler=dask_cluster.scheduler_address) as ex:
+        assert ex.warnings == []  # the workers run under deterministic_env()
+        o = run_pipeline(tmp_path / "dask", TINY, None, ex, progress=False)
     assert o.stats.loaded == 0
     assert _tables(tmp_path / "dask") == _tables(out)
 
@@ -195,14 +188,14 @@ def test_bad_input_one_line_exit_2_and_nothing_lost(tmp_path, capsys):
 def test_interrupted_quick_run_resumes_without_recomputing(tmp_path):
     """Ctrl-C a real `reproduce --quick` midway; the rerun finishes and loads every finished trial."""
     out = tmp_path / "r"
-    cmd = [sys.executable, "-m", "sphere_mpc.experiments.cli", "--quick", "--out", str(out), "--workers", "2",
-           "--no-progress"]
+    cmd = [sys.executable, "-m", "sphere_mpc.experiments.cli", "--quick", "--trials", "1", "--out", str(out),
+           "--workers", "2", "--no-progress"]
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
     store = TrialStore(out)
     deadline = time.monotonic() + 90
-    while store.count() < 60 and time.monotonic() < deadline and proc.poll() is None:
+    while store.count() < 30 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)

@@ -123,17 +123,14 @@ def test_same_results_inline_processes_and_worker_counts(tmp_path):
     assert tables[0] == tables[1] == tables[2]
 
 
-def test_dask_local_cluster_gives_byte_identical_results(tmp_path):
-    from distributed import LocalCluster
-
+def test_dask_local_cluster_gives_byte_identical_results(tmp_path, dask_cluster):
     trials = toy_trials(8, sleep_s=0.01)
-    local = _table(run_trials(trials, TrialStore(tmp_path / "local"), InlineExecutor(), progress=False))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
-        with make_executor(scheduler=cluster.scheduler_address) as ex:
-            assert "dask" in ex.description
-            s = RunStats()
-            dask_res = run_trials(trials, TrialStore(tmp_path / "dask"), ex, progress=False, stats=s)
+    with ProcessExecutor(2) as ex:
+        local = _table(run_trials(trials, TrialStore(tmp_path / "local"), ex, progress=False))
+    with make_executor(scheduler=dask_cluster.scheduler_address) as ex:
+        assert "dask" in ex.description
+        s = RunStats()
+        dask_res = run_trials(trials, TrialStore(tmp_path / "dask"), ex, progress=False, stats=s)
     assert s.computed == 8
     assert _table(dask_res) == local
     a = sorted(p.name for p in (tmp_path / "local").rglob("*.json"))
