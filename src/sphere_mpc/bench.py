@@ -10,6 +10,7 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
                    the detector). The QP goes to DAQP whenever the unconstrained minimiser violates a rotor
                    limit (``qp_constrained_fraction`` of the cycles), else that minimiser is the optimum.
 ``mpc_fixed_daqp`` the same with DAQP called every cycle (no unconstrained shortcut).
+``mpc_fixed_qp``   the QP alone inside those steps (``LinearMPC.solve``: f, unconstrained check or DAQP).
 ``mpc_relin``      the same step re-linearised at the measured state every cycle (Algorithm 2 line 5).
 ``cvxpy``          the same QP (same H, f, bounds, captured from the fixed-model steps) through CVXPY +
                    OSQP, compiled once with ``cp.Parameter`` and warm-started; its solutions are checked
@@ -127,7 +128,7 @@ def _qp_instances(params: Params, calls):
         res = real(x, reference, **kw)
         d = kw.get("disturbance")
         captured.append((np.array(x), np.array(reference), np.zeros(4) if d is None else np.array(d),
-                         res.plan.copy() if res.ok else None))
+                         res.plan.copy() if res.ok else None, res.solve_time_s))
         return res
 
     ctrl.mpc.solve = solve
@@ -150,7 +151,7 @@ def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
                       [w >= mpc._f_lo, w <= mpc._f_hi])
     times, diffs = [], []
     for rep in range(repeats):
-        for x, ref, d, plan in instances:
+        for x, ref, d, plan, _ in instances:
             zpar.value = np.concatenate([x, ref, d, [1.0]])
             t0 = time.perf_counter()
             prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=True)
@@ -192,7 +193,7 @@ def _osqp_direct_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]
                  verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True, max_iter=20000)
     times, diffs = [], []
     for rep in range(repeats):
-        for x, ref, d, plan in instances:
+        for x, ref, d, plan, _ in instances:
             q = mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
             t0 = time.perf_counter()
             solver.update(q=q)
@@ -206,7 +207,7 @@ def _osqp_direct_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]
 def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
     k_first, _ = mpc.unconstrained_gain()
     k_first = np.ascontiguousarray(k_first)
-    zs = [np.concatenate([x, ref, d, [1.0]]) for x, ref, d, _ in instances]
+    zs = [np.concatenate([x, ref, d, [1.0]]) for x, ref, d, _, _ in instances]
     times = []
     for _ in range(repeats):
         for z in zs:
@@ -284,6 +285,8 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out: dict = {}
     out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"] = _us(t_fixed)
     out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"] = _us(t_daqp)
+    # the QP alone (LinearMPC.solve: f, unconstrained check or DAQP, result) inside those steps
+    out["mpc_fixed_qp_us_median"], out["mpc_fixed_qp_us_p99"] = _us(np.array([i[4] for i in instances]))
     out["mpc_relin_us_median"], out["mpc_relin_us_p99"] = _us(t_relin)
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
     out["osqp_direct_us_median"], out["osqp_direct_us_p99"] = _us(t_osqp)
