@@ -659,7 +659,8 @@ class Table4Study(Study):
                 f"Table IV: angle RMSE [deg], {self.params.name}",
                 cols,
                 rows,
-                "ours: simulation; paper (real flight): Table IV of the paper.",
+                "ours: simulation (n = trials that completed; a run that stopped, e.g. diverged, is excluded "
+                "and so counted); paper (real flight): Table IV of the paper.",
                 fmts,
             )
         )
@@ -960,6 +961,11 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                 ours = f"lower in {len(wins)}/{len(TABLE4_ROWS)} rows" + (
                     f"; not in: {', '.join(lost)}" if lost else ""
                 )
+                n_all = t4.ctx.cfg.table4_trials * len(TABLE4_ROWS)
+                failed = {lab: n_all - sum(stats[r][lab][2] for r in TABLE4_ROWS) for lab in ("MPC-PID", pid_label)}
+                if any(failed.values()):
+                    ours += "; runs that did not complete (excluded from the means): " + ", ".join(
+                        f"{lab} {k}" for lab, k in failed.items())
                 add(
                     f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row",
                     "Table IV, V.F",

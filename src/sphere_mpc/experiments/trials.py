@@ -107,6 +107,11 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
         res = simulate(params, controller, scenario)
     except SphereMpcError as exc:  # a diverged or failed run is a result, not a crash
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+    stop = str(getattr(res, "stop_reason", "completed"))
+    if stop == "interrupted":  # Ctrl-C reached the simulator: a partial run must never be stored as finished
+        raise KeyboardInterrupt
+    if stop != "completed":  # e.g. diverged: its metrics cover only part of the flight, so they do not count
+        out = {"ok": False, "error": f"run stopped: {stop}"}
     metrics = res.metrics()
     for k, v in metrics.items():
         if k in NONDETERMINISTIC or k.startswith("solve_time"):
