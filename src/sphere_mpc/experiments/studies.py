@@ -1043,6 +1043,10 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                     f"overshoot {_fmt(m['overshoot_deg'])}° vs {_fmt(p['overshoot_deg'])}°",
                     ok,
                 )
+                a, b = m["peak_rate_deg_s"], p["peak_rate_deg_s"]
+                add("MPC-PID's body rate changes more gradually than PID's (lower peak rate, 30° step)",
+                    "IV.A, Fig. 5(b)", "yes", set_name, f"peak roll rate {_fmt(a, '.0f')} vs {_fmt(b, '.0f')} deg/s",
+                    (a < b) if all(map(math.isfinite, (a, b))) else None)
         dist = st.get("disturbance")
         if dist is not None:
             nm = dist.numbers
