@@ -320,14 +320,22 @@ class MpcParams:
     disturbance_threshold: float = 0.5  # Th on |measured - predicted| per cycle, rad/s (and m/s for z-rate)
     disturbance_gain: float = 0.1  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
     disturbance_decay: float = 0.8  # per-cycle decay of the held estimate once below Th
-    lookahead_steps: int = 1  # eq. 13 Tm: desired rate = the plan's rate this many steps ahead
-    max_solve_time_s: float = 0.008  # a solve slower than this is treated as a time-out (fallback)
+    # eq. 13 Tm: desired body rate = the rate the MPC plan reaches this many prediction steps ahead. Two steps
+    # (40 ms) cover the lag between a rate set-point and the body rate (rate loop ~20 ms + 10 ms filter + the
+    # 5 ms inner period). Chosen after one step (DESIGN.md's first reading) gave 1.5 deg overshoot on the
+    # 30 deg step; the reproduce report shows both (docs/paper-notes.md).
+    lookahead_steps: int = 2
+    # Wall-clock deadline of one MPC step; slower counts as a time-out (fallback). None: no deadline, the
+    # default, because computation time is not part of a simulation (results must not depend on machine
+    # load); `sphere-mpc fly` sets 80 % of the outer period unless a params file gives a value.
+    max_solve_time_s: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise ConfigError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
         _positive("mpc.step_s", self.step_s)
-        _positive("mpc.max_solve_time_s", self.max_solve_time_s)
+        if self.max_solve_time_s is not None:
+            _positive("mpc.max_solve_time_s", self.max_solve_time_s)
         if len(self.wq) != 4 or len(self.wr) != 4:
             raise ConfigError("mpc.wq and mpc.wr must have four entries")
         for w in (*self.wq, *self.wr):
@@ -429,6 +437,8 @@ def _coerce(key: str, hint: Any, value: Any, current: Any) -> Any:
                 out.append(_coerce(key, a, v, c))
         return tuple(out)
     if args and type(None) in args:  # Optional[X]
+        if value is None:
+            return None
         inner = [a for a in args if a is not type(None)][0]
         return _coerce(key, inner, value, current)
     raise ConfigError(f"{key}: unsupported value {value!r}")  # pragma: no cover

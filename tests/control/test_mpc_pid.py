@@ -115,7 +115,8 @@ def test_solver_failure_falls_back_to_shifted_plan_then_hover(monkeypatch, varia
     if variant == "mpc":
         np.testing.assert_allclose(cmd.setpoint, plan.plan[k_step, 1:], atol=1e-9)
     else:
-        np.testing.assert_allclose(cmd.setpoint, plan.rates_at(k_step, include_disturbance=False), atol=1e-9)
+        k_rate = k_step + params.mpc.lookahead_steps - 1  # eq. 13: the rate `lookahead_steps` steps ahead
+        np.testing.assert_allclose(cmd.setpoint, plan.rates_at(k_rate, include_disturbance=False), atol=1e-9)
     # beyond the horizon (N * 20 ms = 0.4 s): safe hover
     assert np.all(cmds[-1].setpoint == 0.0)
     assert cmds[-1].thrust_n == pytest.approx(params.vehicle.hover_thrust_n, rel=0.2)

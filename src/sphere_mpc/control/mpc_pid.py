@@ -171,7 +171,8 @@ class MpcPidController:
             x0 = x
         res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
         step_time = time.perf_counter() - t0
-        if res.ok and step_time > self.params.mpc.max_solve_time_s:
+        deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
+        if res.ok and deadline is not None and step_time > deadline:
             res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
                             f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
         u0, rates = self._choose(t_s, res)

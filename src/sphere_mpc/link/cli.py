@@ -13,6 +13,7 @@ import math
 import signal
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError, LinkError, SphereMpcError
@@ -171,6 +172,8 @@ def build_fly(args: argparse.Namespace):
     scenario = Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
                         seed=args.seed)
     key = load_key(args.key) if args.key else None
+    if params.mpc.max_solve_time_s is None:  # real time: a step slower than 80 % of the period is a time-out
+        params = replace(params, mpc=replace(params.mpc, max_solve_time_s=0.8 / params.timing.outer_rate_hz))
     controller = make_controller(args.controller, params)
     warning = None
     if kind == "udp":
