@@ -24,7 +24,7 @@ numba-cache: $(STAMP)
 		find src -name '*.nbi' -delete; find src -name '*.nbc' -delete; echo $(NUMBA_HASH) > $(VENV)/.numba-hash; fi
 
 demo: $(STAMP) numba-cache
-	$(BIN)/sphere-mpc demo --out out/demo
+	$(BIN)/sphere-mpc reproduce --quick --out out/demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -209,7 +209,8 @@ def _plt():
     return plt
 
 
-COLORS = {"PID": "tab:red", TUNED_LABEL: "tab:orange", "MPC-PID": "tab:blue"}
+COLORS = {"PID": "tab:red", TUNED_LABEL: "tab:orange", "MPC-PID": "tab:blue",
+          "MPC-PID, Tm look-ahead 1 step": "tab:purple"}
 
 
 def _color(label: str) -> str | None:
@@ -248,6 +249,9 @@ class StepStudy(Study):
         super().__init__(ctx)
         self.params = params
         self.specs = ctx.comparison(params)
+        if MPC_PID in self.specs:  # eq. 13 reading: DESIGN.md's first reading (1 step) beside our default (2)
+            self.specs.append(ControllerSpec("MPC-PID, Tm look-ahead 1 step", "mpc-pid", {},
+                                             {"mpc": {"lookahead_steps": 1}}))
 
     def scenario(self) -> dict[str, Any]:
         c = self.ctx.cfg
@@ -292,7 +296,9 @@ class StepStudy(Study):
                 cols,
                 rows,
                 "Rise time 10-90 %, overshoot beyond the target, settling into ±2 % (from the "
-                "run's metrics).",
+                "run's metrics). 'Tm look-ahead 1 step' is eq. 13 read as the rate the plan reaches one "
+                "prediction step ahead; the default takes two (40 ms: the rate loop and filter lag), chosen "
+                "after the one-step reading overshot.",
             )
         )
         if self.params is self.ctx.main:
@@ -922,6 +928,15 @@ class VoltageStudy(Study):
 
 
 # ---- claims ---------------------------------------------------------------------------------------------
+#: A "reduces"/"less than" claim holds only when the difference exceeds this fraction: a 0.4 % change in a
+#: peak is within what a different noise seed moves, not a mechanism's effect.
+MATERIAL_FRACTION = 0.02
+
+
+def _clearly_less(a: float, b: float) -> bool:
+    return a < b * (1.0 - MATERIAL_FRACTION)
+
+
 def _verdict(ok: bool | None) -> str:
     return "not tested" if ok is None else ("holds" if ok else "does not hold")
 
@@ -1060,14 +1075,15 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                     set_name,
                     f"peak {_fmt(a)}° vs {_fmt(b)}°; recovery {_fmt(m['recovery_time_s'])} s vs "
                     f"{_fmt(p['recovery_time_s'])} s",
-                    (a < b) if all(map(math.isfinite, (a, b))) else None,
+                    _clearly_less(a, b) if all(map(math.isfinite, (a, b))) else None,
                 )
             if m and off:
                 a, b = m["peak_deviation_deg"], off["peak_deviation_deg"]
                 ra, rb = m["recovery_time_s"], off["recovery_time_s"]
                 ok = None
                 if all(map(math.isfinite, (a, b))):
-                    ok = a < b or (a <= b and math.isfinite(ra) and (not math.isfinite(rb) or ra < rb))
+                    ok = _clearly_less(a, b) or (a <= b and math.isfinite(ra)
+                                                 and (not math.isfinite(rb) or _clearly_less(ra, rb)))
                 add(
                     "The disturbance-suppression mechanism reduces the deviation",
                     "IV.B, Fig. 7",
