@@ -6,15 +6,21 @@ status 2; warnings (e.g. an inertia that violates the triangle inequality) are o
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
-import sys
-import warnings
-from pathlib import Path
+import os
 
-from . import __version__
-from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError
+# The MPC's matrices are small: multi-threaded BLAS only adds hand-off cost (10x slower on 2 cores).
+# Set before numpy is imported anywhere; the controllers also limit threads with threadpoolctl.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from . import __version__  # noqa: E402
+from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -220,16 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_optional(sub, name: str, module: str, add_fn: str, run_fn: str, help_text: str) -> None:
-    """Subcommands whose modules live in their own packages (bench, reproduce, link)."""
+    """Subcommands whose code lives in its own package (bench, reproduce, link); imported when the CLI starts."""
     import importlib
 
-    try:
-        mod = importlib.import_module(module)
-        add, run = getattr(mod, add_fn), getattr(mod, run_fn)
-    except (ImportError, AttributeError):
-        return
+    mod = importlib.import_module(module)
     p = sub.add_parser(name, help=help_text)
-    add(p)
+    getattr(mod, add_fn)(p)
+    run = getattr(mod, run_fn)
     p.set_defaults(func=lambda a, _run=run: _run(a))
 
 

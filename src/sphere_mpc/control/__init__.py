@@ -33,5 +33,14 @@ def make_controller(name: str, params: Params, **switches: bool | None) -> Contr
     raise ConfigError(f"unknown controller '{name}' (known: {', '.join(CONTROLLERS)})")
 
 
-__all__ = ["CONTROLLERS", "SWITCHES", "Command", "CommandMode", "Controller", "ControllerStats", "Measurement",
-           "make_controller"]
+def __getattr__(name: str):
+    # LinearMPC is public (issue 3) but pulls in daqp and scipy: import it only when asked for
+    if name == "LinearMPC":
+        from .mpc import LinearMPC
+
+        return LinearMPC
+    raise AttributeError(name)
+
+
+__all__ = ["CONTROLLERS", "SWITCHES", "Command", "CommandMode", "Controller", "ControllerStats", "LinearMPC",
+           "Measurement", "make_controller"]

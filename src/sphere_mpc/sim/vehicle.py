@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from ..control.base import Command, CommandMode, Measurement
 from ..errors import ConfigError
@@ -178,6 +177,8 @@ class VehicleSim:
         w[:] = self.wind.mean_m_s
         sd = self.wind.gust_std_m_s
         if sd > 0:
+            import scipy.signal  # imported on demand: scipy.signal alone costs ~0.8 s of start-up
+
             dt = 1.0 / self.params.timing.plant_rate_hz
             a = math.exp(-dt / self.wind.gust_time_constant_s)
             drive = self._wind_rng.standard_normal((n, 3)) * sd * math.sqrt(1 - a * a)
