@@ -66,3 +66,29 @@ def test_params_prints_loadable_toml(capsys, tmp_path):
 
     with pytest.warns(UserWarning):
         assert load_params(f).vehicle.inertia_kg_m2[0] == 8.810e-2
+
+
+def test_run_is_regenerated_from_its_saved_seed_and_config_files(capsys, tmp_path):
+    sc = tmp_path / "sc.toml"
+    sc.write_text('[scenario]\nkind = "tracking"\nduration_s = 2\nseed = 4\n[scenario.wind]\nmean_m_s = [2.0, 0, 0]\n'
+                  'gust_std_m_s = 1.5\n[[scenario.disturbances]]\nkind = "torque"\nt_s = 1.0\nvalue = [0.1, 0, 0]\n'
+                  'duration_s = 0.1\n')
+    assert main(["simulate", "--scenario-file", str(sc), "--out", str(tmp_path / "a"), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    stem = tmp_path / "a" / "pid_tracking_roll_seed4"
+    assert main(["simulate", "--scenario-file", f"{stem}.scenario.toml", "--params", f"{stem}.params.toml",
+                 "--json"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    for k in ("rmse_deg", "max_error_deg", "final_error_deg", "iae_deg_s"):
+        assert first[k] == second[k]
+    # a flag overrides the file
+    assert main(["simulate", "--scenario-file", str(sc), "--seed", "5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["seed"] == 5
+
+
+def test_bad_scenario_file(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('[scenario]\nkind = "step"\nangle_deg = "big"\n')
+    assert main(["simulate", "--scenario-file", str(f)]) == 2
+    assert "angle_deg" in capsys.readouterr().err
+    assert main(["simulate", "--scenario-file", str(tmp_path / "none.toml")]) == 2

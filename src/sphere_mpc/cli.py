@@ -54,18 +54,22 @@ def _add_params_argument(p: argparse.ArgumentParser) -> None:
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool = True) -> None:
+    """Scenario flags. Defaults are None so that a ``--scenario-file`` value is only overridden by a flag
+    the user actually gave; unset fields take :class:`~sphere_mpc.sim.Scenario`'s defaults."""
     from .control import CONTROLLERS
     from .sim import AXES, KINDS
 
     if with_controller:
         p.add_argument("--controller", default="pid", choices=CONTROLLERS, help="outer controller")
-    p.add_argument("--scenario", default="step", choices=KINDS)
-    p.add_argument("--axis", default="roll", choices=AXES)
-    p.add_argument("--angle-deg", type=float, default=30.0, help="step size / tracking amplitude (deg)")
-    p.add_argument("--duration-s", type=float, default=5.0)
-    p.add_argument("--latency-ms", type=float, default=0.0, help="command latency to the flight controller")
-    p.add_argument("--loss", type=float, default=0.0, help="command packet loss probability in [0, 1)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default=None, choices=KINDS, help="default: step")
+    p.add_argument("--axis", default=None, choices=AXES, help="default: roll")
+    p.add_argument("--angle-deg", type=float, default=None, help="step size / tracking amplitude (default 30)")
+    p.add_argument("--duration-s", type=float, default=None, help="default 5")
+    p.add_argument("--latency-ms", type=float, default=None, help="command latency to the flight controller")
+    p.add_argument("--loss", type=float, default=None, help="command packet loss probability in [0, 1)")
+    p.add_argument("--seed", type=int, default=None, help="default 0")
+    p.add_argument("--scenario-file", default=None, metavar="TOML",
+                   help="scenario as TOML (any Scenario field: wind, disturbances, mass_scale, ...); flags override")
 
 
 def add_switch_arguments(p: argparse.ArgumentParser) -> None:
@@ -100,8 +104,29 @@ def load_params_cli(spec):
 def scenario_from_args(args: argparse.Namespace):
     from .sim import Scenario
 
-    return Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
-                    latency_s=args.latency_ms / 1000.0, loss=args.loss, seed=args.seed)
+    data: dict = {}
+    if getattr(args, "scenario_file", None):
+        data = load_scenario_file(args.scenario_file)
+    flags = {"kind": args.scenario, "axis": args.axis, "angle_deg": args.angle_deg, "duration_s": args.duration_s,
+             "latency_s": None if args.latency_ms is None else args.latency_ms / 1000.0, "loss": args.loss,
+             "seed": args.seed}
+    data.update({k: v for k, v in flags.items() if v is not None})
+    return Scenario.from_dict(data)
+
+
+def load_scenario_file(path_str: str) -> dict:
+    import tomllib
+
+    path = Path(path_str)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"scenario file '{path}' does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read scenario file '{path}': {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"malformed TOML in '{path}': {exc}") from None
+    return data.get("scenario", data)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -120,8 +145,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     metrics["switches"] = switches
     if out is not None:
         from .experiments.plots import plot_runs
+        from .params import params_to_toml
+        from .sim.scenarios import scenario_to_toml
 
         stem = f"{args.controller}_{scenario.kind}_{scenario.axis}_seed{scenario.seed}"
+        # what it takes to rerun this exact run: --params FILE --scenario-file FILE with the same controller
+        (out / f"{stem}.params.toml").write_text(params_to_toml(params))
+        (out / f"{stem}.scenario.toml").write_text(scenario_to_toml(scenario))
         metrics["csv"] = str(result.write_csv(out / f"{stem}.csv"))
         metrics["plot"] = str(plot_runs([result], out / f"{stem}.png"))
         (out / f"{stem}.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")

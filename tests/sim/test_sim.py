@@ -130,3 +130,17 @@ def test_scenario_round_trip():
     times, vals = sc.step_schedule()
     assert np.all(np.diff(times) >= 1.0) and np.all(np.abs(vals) <= math.radians(30))
     assert np.array_equal(Scenario.from_dict(sc.to_dict()).step_schedule()[1], vals)
+
+
+def test_wind_gusts_are_first_order_with_the_stated_spread():
+    """Ornstein-Uhlenbeck gusts: stationary std and lag-1 autocorrelation exp(-dt / T) (closed forms)."""
+    from sphere_mpc.sim import Wind
+
+    p = Params()
+    veh = VehicleSim(p, seed=2, wind=Wind(mean_m_s=(1.0, 0.0, 0.0), gust_std_m_s=1.5, gust_time_constant_s=0.5))
+    w = veh._make_wind(400_000)
+    g = w[20_000:, 0] - 1.0
+    assert np.std(g) == pytest.approx(1.5, rel=0.05)
+    a = np.corrcoef(g[:-1], g[1:])[0, 1]
+    assert a == pytest.approx(math.exp(-1e-3 / 0.5), abs=2e-4)
+    assert np.mean(w[:, 1]) == pytest.approx(0.0, abs=0.1)

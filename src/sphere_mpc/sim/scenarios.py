@@ -147,6 +147,35 @@ class Scenario:
                     for d in data["disturbances"])
             if "tracking_hold_s" in data:
                 data["tracking_hold_s"] = tuple(data["tracking_hold_s"])
+            for k in ("angle_deg", "duration_s", "latency_s", "loss", "step_time_s", "z_ref_m", "mass_scale",
+                      "drag_scale", "disturbance_time_s", "disturbance_rate_deg_s"):
+                if k in data and isinstance(data[k], int) and not isinstance(data[k], bool):
+                    data[k] = float(data[k])  # TOML integers are fine where a float is expected
+                elif k in data and not isinstance(data[k], float):
+                    raise ConfigError(f"scenario {k} must be a number, got {data[k]!r}")
             return cls(**data)
-        except (TypeError, KeyError) as exc:
+        except (TypeError, KeyError, ValueError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
             raise ConfigError(f"malformed scenario: {exc}") from None
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """Print a scenario as TOML under ``[scenario]`` (loadable with ``--scenario-file``)."""
+
+    def fmt(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    d = scenario.to_dict()
+    wind, dists = d.pop("wind"), d.pop("disturbances")
+    lines = ["[scenario]"] + [f"{k} = {fmt(v)}" for k, v in d.items() if v is not None]
+    lines += ["", "[scenario.wind]"] + [f"{k} = {fmt(v)}" for k, v in wind.items()]
+    for dist in dists:
+        lines += ["", "[[scenario.disturbances]]"] + [f"{k} = {fmt(v)}" for k, v in dist.items()]
+    return "\n".join(lines) + "\n"
