@@ -128,3 +128,27 @@ def test_prune_keeps_what_the_prediction_needs():
     t = 299 * 0.01
     # the command in effect at t was sent at t - 30 ms
     np.testing.assert_array_equal(pred.input_at(t), np.full(4, 296.0))
+
+
+def test_predict_equals_piecewise_propagation_through_buffer_wrap_and_prune():
+    """The one-product prediction over the command array equals stepping the pieces of ``segments``, also
+    after the bounded buffer dropped entries, was pruned and compacted (irregular send times)."""
+    params = Params()
+    m = linearize(params, np.array([0.5, 0.2, -0.1, 0.3, 0.2, 0.4, -0.3, 0.1]),
+                  np.array([13.0, 0.01, -0.02, 0.005]), 0.01)
+    prop = SegmentPropagator(m.A_c, m.B_c, m.continuous_offset())
+    rng = np.random.default_rng(5)
+    pred = InputDelayPredictor(0.027, np.array([12.5, 0.0, 0.0, 0.0]), max_entries=5)
+    t = 0.0
+    for j in range(60):
+        t += 0.01 + rng.uniform(-0.003, 0.003)
+        pred.record(t, rng.normal(12.5, 1.0, 4))
+        if j % 7 == 3:
+            pred.prune(t, keep_s=0.03)
+        x = rng.normal(0.0, 0.3, 8)
+        t_from = t - rng.uniform(0.0, 0.04)
+        t_to = t + rng.uniform(0.0, 0.05)
+        ref = x.copy()
+        for dur, u in pred.segments(t_from, t_to):
+            ref = prop.step(ref, u, dur)
+        np.testing.assert_allclose(pred.predict(prop, x, t_from, t_to), ref, rtol=1e-9, atol=1e-9)

@@ -173,6 +173,29 @@ def test_relinearised_fast_path_matches_cvxpy_and_generic_path(big):
                                    res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
 
 
+def test_block_toeplitz_condensing_equals_dense_qp_terms():
+    """The compiled re-linearised condensing (H, f) equals the dense Sbar' Qbar Sbar construction."""
+    from sphere_mpc.control.mpc import _nb_condense
+
+    params = Params()
+    rng = np.random.default_rng(3)
+    mpc = LinearMPC(params)
+    for _ in range(3):
+        x0 = np.concatenate([rng.normal(0, 0.3, 4), rng.normal(0, 0.5, 4)])
+        u_lin = np.array([params.vehicle.hover_thrust_n * 1.1, 0.01, -0.02, 0.0])
+        model = linearize(params, x0, u_lin, params.mpc.step_s)
+        ref, d = rng.normal(0, 0.3, 4), rng.normal(0, 0.02, 4)
+        t = mpc._qp_terms(model, u_lin)
+        f_dense = t["Fx"] @ x0 + t["Fr_held"] @ ref + t["Fd"] @ d + t["f0"]
+        nu = 4 * mpc.horizon
+        h, f = np.empty((nu, nu)), np.empty(nu)
+        _nb_condense(model.A, model.B @ mpc.M, model.offset, mpc.E @ d, x0, ref, np.diag(mpc.W).copy(),
+                     mpc.M.T @ mpc.R @ mpc.M, mpc.M.T @ mpc.R @ u_lin, mpc.horizon, h, f)
+        np.testing.assert_allclose(h, t["H"], rtol=1e-10, atol=1e-9 * np.abs(t["H"]).max())
+        np.testing.assert_allclose(f, f_dense, rtol=1e-10, atol=1e-9 * np.abs(f_dense).max())
+        np.testing.assert_array_equal(h, h.T)
+
+
 def test_soft_state_bounds_equal_hard_bounds_when_feasible():
     params = _params(angle_limit_rad=0.35, rate_limit_rad_s=1.5)
     mpc = LinearMPC(params)

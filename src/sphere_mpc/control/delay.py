@@ -19,12 +19,30 @@ from __future__ import annotations
 import math
 from collections import deque
 
+import numba
 import numpy as np
 
 from ..errors import ConfigError
 from ..model.linear import zoh
 
-_ONE = np.ones(1)
+
+@numba.njit(cache=True)
+def _nb_apply_stacked(mat: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int) -> np.ndarray:
+    """``mat [x; ubuf[row0]; ...; ubuf[row0 + k - 1]; 1]`` with k = (columns - n - 1) / m, shape (n,)."""
+    n = x.shape[0]
+    m = ubuf.shape[1]
+    k = (mat.shape[1] - n - 1) // m
+    out = np.empty(n)
+    last = mat.shape[1] - 1
+    for i in range(n):
+        s = mat[i, last]
+        for j in range(n):
+            s += mat[i, j] * x[j]
+        for p in range(k):
+            for q in range(m):
+                s += mat[i, n + m * p + q] * ubuf[row0 + p, q]
+        out[i] = s
+    return out
 
 
 class SegmentPropagator:
@@ -106,7 +124,14 @@ class InputDelayPredictor:
 
     def __init__(self, delay_s: float, u_default: np.ndarray, max_entries: int = 256) -> None:
         self.u_default = np.asarray(u_default, dtype=float).copy()
-        self._buf: deque[tuple[float, np.ndarray]] = deque(maxlen=max_entries)
+        self._cap = int(max_entries)
+        # Commands in one array, oldest first: rows head .. head + n - 1 hold the n buffered commands (send times
+        # in _ts) and row head - 1 always holds u_default (the input before the first of them), so the inputs
+        # of any window are consecutive rows and the prediction is one compiled product, no concatenation.
+        self._ts: deque[float] = deque()
+        self._ub = np.empty((2 * self._cap + 1, self.u_default.size))
+        self._head = 1
+        self._ub[0] = self.u_default
         self.delay_s = 0.0
         self.set_delay(delay_s)
 
@@ -116,13 +141,34 @@ class InputDelayPredictor:
         self.delay_s = float(delay_s)
 
     def reset(self) -> None:
-        self._buf.clear()
+        self._ts.clear()
+        self._head = 1
+        self._ub[0] = self.u_default
+
+    def _popleft(self) -> None:
+        self._ts.popleft()
+        self._head += 1
+        self._ub[self._head - 1] = self.u_default
 
     def record(self, t_sent_s: float, u: np.ndarray) -> None:
         """Remember the command (wrench, (4,)) sent at ``t_sent_s``; send times must not decrease."""
-        if self._buf and t_sent_s < self._buf[-1][0]:
+        ts = self._ts
+        if ts and t_sent_s < ts[-1]:
             raise ConfigError("command send times must not decrease")
-        self._buf.append((float(t_sent_s), np.asarray(u, dtype=float).copy()))
+        if len(ts) >= self._cap:  # full: drop the oldest (a bounded buffer)
+            self._popleft()
+        n = len(ts)
+        if self._head + n >= self._ub.shape[0]:  # compact: move [u_default; commands] to the top
+            self._ub[:n + 1] = self._ub[self._head - 1:self._head + n]
+            self._head = 1
+        self._ub[self._head + n] = u
+        ts.append(float(t_sent_s))
+
+    @property
+    def _buf(self) -> list[tuple[float, np.ndarray]]:
+        """``[(t_sent, u), ...]`` oldest first (copies)."""
+        h = self._head
+        return [(t, self._ub[h + i].copy()) for i, t in enumerate(self._ts)]
 
     def input_at(self, t_s: float) -> np.ndarray:
         """The input in effect at time ``t_s`` (the latest command with ``t_sent + delay <= t_s``)."""
@@ -159,9 +205,10 @@ class InputDelayPredictor:
         The controller predicts from measurements at most a few cycles old, so 0.1 s of history is plenty.
         """
         horizon = t_now_s - keep_s
-        buf = self._buf
-        while len(buf) >= 2 and buf[1][0] + self.delay_s <= horizon:
-            buf.popleft()
+        ts = self._ts
+        d = self.delay_s
+        while len(ts) >= 2 and ts[1] + d <= horizon:
+            self._popleft()
 
     def predict(self, propagator: SegmentPropagator, x: np.ndarray, t_from_s: float, t_to_s: float
                 ) -> np.ndarray:
@@ -171,24 +218,25 @@ class InputDelayPredictor:
         """
         if t_to_s <= t_from_s:
             return x
-        # one backward pass over the (short) buffer: the pieces from t_to back to t_from
+        # one backward pass over the (short) buffer: the pieces from t_to back to t_from. The commands used
+        # are consecutive: the one in effect at t_from (or u_default) and those taking effect inside the window.
         d = self.delay_s
         lens: list[int] = []
-        us: list[np.ndarray] = []
         t = t_to_s
-        u_start = self.u_default
-        for ts, uj in reversed(self._buf):
-            te = ts + d
-            if te >= t_to_s - 1e-12:
-                continue  # takes effect only after the window
-            if te <= t_from_s + 1e-12:
-                u_start = uj  # in effect at t_from
-                break
-            lens.append(int(round((t - te) * 1e9)))
-            us.append(uj)
-            t = te
+        ts = self._ts
+        j = len(ts) - 1
+        first = -1  # buffer index of the input in effect at t_from (-1: u_default)
+        for tj in reversed(ts):
+            te = tj + d
+            if te < t_to_s - 1e-12:
+                if te <= t_from_s + 1e-12:
+                    first = j  # in effect at t_from
+                    break
+                lens.append(int(round((t - te) * 1e9)))
+                t = te
+            j -= 1
         lens.append(int(round((t - t_from_s) * 1e9)))
-        us.append(u_start)
         lens.reverse()
-        us.reverse()
-        return propagator.stacked(tuple(lens)).dot(np.concatenate([x, *us, _ONE]))
+        if type(x) is not np.ndarray:
+            x = np.asarray(x, dtype=float)
+        return _nb_apply_stacked(propagator.stacked(tuple(lens)), x, self._ub, self._head + first)

@@ -67,7 +67,9 @@ class DisturbanceDetector:
         if not self.enabled:
             return np.zeros(N_CHANNELS)
         res = np.asarray(residual, dtype=float)
-        if float(np.abs(res).max()) <= self.threshold:  # quiet cycle (NaN compares False: handled below)
+        th = self.threshold
+        r0, r1, r2, r3 = res.tolist()  # plain floats: this runs every control cycle
+        if abs(r0) <= th and abs(r1) <= th and abs(r2) <= th and abs(r3) <= th:  # quiet (NaN: handled below)
             if self.active:
                 self.fired = np.zeros(N_CHANNELS, dtype=bool)
                 self.estimate *= self.decay

@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass
 
 import daqp
+import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri
@@ -65,6 +66,124 @@ def disturbance_matrix() -> np.ndarray:
     for j, i in enumerate(DISTURBANCE_STATES):
         e[i, j] = 1.0
     return e
+
+
+# ----- compiled kernels (numba): the per-cycle arithmetic without numpy's per-call overhead ---------------
+@numba.njit(cache=True)
+def _nb_shortcut(k: np.ndarray, x: np.ndarray, ref: np.ndarray, d: np.ndarray, lo: float, hi: float,
+                 z: np.ndarray, w: np.ndarray) -> bool:
+    """``z = [x; ref; d; 1]``, ``w = K z`` (the unconstrained minimiser); True if ``lo <= w <= hi``.
+
+    A NaN/inf anywhere in z reaches every element of w (0 * NaN = NaN) and fails both bounds, so True also
+    certifies finite input.
+    """
+    for i in range(8):
+        z[i] = x[i]
+    for i in range(4):
+        z[8 + i] = ref[i]
+        z[12 + i] = d[i]
+    z[16] = 1.0
+    ok = True
+    nz = z.shape[0]
+    for i in range(k.shape[0]):
+        s = 0.0
+        for j in range(nz):
+            s += k[i, j] * z[j]
+        w[i] = s
+        if not (s >= lo and s <= hi):
+            ok = False
+    return ok
+
+
+@numba.njit(cache=True)
+def _nb_input_rates(pz: np.ndarray, pw: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``P_z z + P_w w`` (7,): first wrench and Tm's rates in one pass."""
+    out = np.empty(pz.shape[0])
+    for i in range(pz.shape[0]):
+        s = 0.0
+        for j in range(z.shape[0]):
+            s += pz[i, j] * z[j]
+        for j in range(w.shape[0]):
+            s += pw[i, j] * w[j]
+        out[i] = s
+    return out
+
+
+@numba.njit(cache=True)
+def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.ndarray, x: np.ndarray,
+                 ref: np.ndarray, wq: np.ndarray, rw: np.ndarray, ur_term: np.ndarray, horizon: int,
+                 h: np.ndarray, f: np.ndarray) -> None:
+    """Re-linearised QP data for a held reference, stage costs on the outputs only (no terminal cost).
+
+    With ``G_k = C A^k Bw`` (4x4, C = [I4 0]) the output rows of Sbar are block Toeplitz,
+    ``Sy[k, j] = G_(k-j)`` (k >= j), so ``H = 2 (Sy' W Sy + Rw)`` has blocks (i >= j)
+    ``H_ij = 2 sum_{l=0}^{N-1-i} G_l' W G_(l+i-j) (+ 2 Rw on the diagonal)``: cumulative sums over l, O(N^2)
+    4x4 products instead of the O(N^3) dense product. ``f = 2 Sy' W (y_free - r) - 2 (I kron M'R) u_r``
+    with ``y_free`` the outputs of the free response ``x+ = A x + dvec + offset`` from x.
+    Fills ``h (4N x 4N)`` and ``f (4N,)``.
+    """
+    n = a.shape[0]
+    big_n = horizon
+    g = np.zeros((big_n, 4, 4))  # G_k
+    cp = np.zeros((4, n))  # C A^k
+    for i in range(4):
+        cp[i, i] = 1.0
+    tmp = np.zeros((4, n))
+    for k in range(big_n):
+        for i in range(4):
+            for j in range(4):
+                s = 0.0
+                for l in range(n):
+                    s += cp[i, l] * bw[l, j]
+                g[k, i, j] = s
+        for i in range(4):
+            for j in range(n):
+                s = 0.0
+                for l in range(n):
+                    s += cp[i, l] * a[l, j]
+                tmp[i, j] = s
+        cp[:, :] = tmp
+    # free response error e_k = y_(k+1) - r, k = 0..N-1
+    e = np.zeros((big_n, 4))
+    xf = x.copy()
+    xn = np.empty(n)
+    for k in range(big_n):
+        for i in range(n):
+            s = offset[i] + dvec[i]
+            for l in range(n):
+                s += a[i, l] * xf[l]
+            xn[i] = s
+        xf[:] = xn
+        for i in range(4):
+            e[k, i] = wq[i] * (xf[i] - ref[i])  # W e_k (W diagonal)
+    # f_j = 2 sum_{k >= j} G_(k-j)' W e_k - 2 ur_term
+    for j in range(big_n):
+        for b in range(4):
+            s = 0.0
+            for k in range(j, big_n):
+                for i in range(4):
+                    s += g[k - j, i, b] * e[k, i]
+            f[4 * j + b] = 2.0 * s - 2.0 * ur_term[b]
+    # H blocks via cumulative sums P_d(m) = sum_{l<=m} G_l' W G_(l+d)
+    acc = np.zeros((4, 4))
+    for d in range(big_n):
+        acc[:, :] = 0.0
+        for m in range(big_n - d):
+            for p in range(4):
+                for q in range(4):
+                    s = 0.0
+                    for i in range(4):
+                        s += g[m, i, p] * wq[i] * g[m + d, i, q]
+                    acc[p, q] += s
+            ii = big_n - 1 - m  # block row i with N-1-i = m
+            jj = ii - d
+            for p in range(4):
+                for q in range(4):
+                    v = 2.0 * acc[p, q]
+                    if d == 0:
+                        v += 2.0 * rw[p, q]
+                    h[4 * ii + p, 4 * jj + q] = v
+                    h[4 * jj + q, 4 * ii + p] = v
 
 
 @dataclass(frozen=True)
@@ -166,7 +285,7 @@ class MpcResult:
         if self._states is None and self._src is not None and self._src[0] == "fixed":
             _, mpc, w, z = self._src
             pz, pw = mpc._input_rate_blocks(k)
-            return pz.dot(z) + pw.dot(w)
+            return _nb_input_rates(pz, pw, z, w)
         return np.concatenate([self.first_input(), self.rates_at(k, include_disturbance=False)])
 
     def rates_at(self, k: int, include_disturbance: bool = True) -> np.ndarray:
@@ -344,6 +463,10 @@ class LinearMPC:
         self._sy_flat_idx = (self._toeplitz_idx[ii // N_OUTPUTS, jj // N_INPUTS] * nb
                              + (ii % N_OUTPUTS) * N_INPUTS + jj % N_INPUTS)
         self._ur_map = np.tile(self.M.T @ self.R, (self.horizon, 1))  # (4N x 4): u_r -> stacked M'R u_r
+        self._mrm = np.ascontiguousarray(self.M.T @ self.R)  # u_r -> M'R u_r (one block of _ur_map)
+        self._wq_diag = np.ascontiguousarray(np.diag(self.W))
+        self._rw_small = np.ascontiguousarray(self.M.T @ self.R @ self.M)
+        self._nu = N_INPUTS * self.horizon
         self._solvers: dict[str, daqp.Model] = {}
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -374,8 +497,9 @@ class LinearMPC:
         False and ``status`` says why.
         """
         t0 = time.perf_counter()
-        if (model is None and u_ref is None and self._fast and type(x) is np.ndarray
-                and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)):
+        if (model is None and u_ref is None and self._fast and type(x) is np.ndarray and x.shape == (N_STATES,)
+                and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)
+                and (disturbance is None or (type(disturbance) is np.ndarray and disturbance.shape == (4,)))):
             return self._solve_fast(x, reference, disturbance, t0)
         x = np.asarray(x, dtype=float)
         ref = np.asarray(reference, dtype=float)
@@ -386,7 +510,8 @@ class LinearMPC:
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(dist))):
             return self._failed("non-finite input", t0)
         relin = model is not None or (u_ref is not None and not np.array_equal(u_ref, self.u_ref))
-        if relin and held and not self.terminal_cost and self._state_rows[0].size == 0:
+        if (relin and held and not self.terminal_cost and self._state_rows[0].size == 0 and x.shape == (N_STATES,)
+                and dist.shape == (len(DISTURBANCE_STATES),)):
             return self._solve_relin_fast(self.model if model is None else model,
                                           self.u_ref if u_ref is None else np.asarray(u_ref, float), x, ref, dist, t0)
         if relin:
@@ -442,16 +567,16 @@ class LinearMPC:
 
     def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
         """Fixed model, held reference, rotor bounds only: one product for f, then DAQP's update/solve."""
-        z = np.concatenate([x, ref, self._zero_d if dist is None else dist, self._one])  # [x; r; d; 1]
-        if self.unconstrained_shortcut:
-            w = self._k_stack.dot(z)  # unconstrained minimiser -H^-1 f
-            # NaN/inf anywhere in z reaches every element of w (0 * NaN = NaN), so passing both bounds also
-            # certifies finite input
-            if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
-                # feasible, hence the optimum of the convex QP (the first step of any active-set method)
-                self.counts["shortcut"] += 1
-                return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
-                                 ("fixed", self, w, z))
+        z = np.empty(17)
+        w = np.empty(self._nu)
+        # z = [x; r; d; 1], w = K z: the exact unconstrained minimiser -H^-1 f; inside the rotor bounds it is
+        # the optimum of the convex QP (the first step of any active-set method). A NaN/inf anywhere in z
+        # reaches every element of w, so passing both bounds also certifies finite input.
+        if (_nb_shortcut(self._k_stack, x, ref, self._zero_d if dist is None else dist, self._lo_scalar,
+                         self._hi_scalar, z, w) and self.unconstrained_shortcut):
+            self.counts["shortcut"] += 1
+            return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
+                             ("fixed", self, w, z))
         if not math.isfinite(z.dot(z)):
             return self._failed("non-finite input", t0)
         f = self._g_stack.dot(z)
@@ -513,9 +638,16 @@ class LinearMPC:
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:
         offset = model.offset
-        h, fx, fr, fd, f0, bw = self._relin_terms(model, u_ref, offset)
-        f = fx.dot(x) + fr.dot(ref) + fd.dot(dist) + f0
-        src_tail = (model.A, bw, offset, self.E.dot(dist), x)
+        a = model.A
+        bw = model.B.dot(self.M)
+        dvec = self.E.dot(dist)
+        nu = N_INPUTS * self.horizon
+        h = np.empty((nu, nu))
+        f = np.empty(nu)
+        # the same QP as _relin_terms / _qp_terms (tested), condensed by the compiled block-Toeplitz kernel
+        _nb_condense(a, bw, offset, dvec, x, ref, self._wq_diag, self._rw_small, self._mrm.dot(u_ref),
+                     self.horizon, h, f)
+        src_tail = (a, bw, offset, dvec, x)
         # H = L L' (LAPACK). Unconstrained minimiser first; if it violates a bound, DAQP solves the QP in
         # v = L' w, where the Hessian is the identity (set up once, never refactored) and the rotor bounds
         # become the general constraints lo <= L^-T v <= hi: only A and f change per cycle, which saves
@@ -608,31 +740,15 @@ class LinearMPC:
 
 
 def limit_blas_threads(n_threads: int = 1) -> int:
-    """Set the thread count of every OpenBLAS loaded in this process (numpy's and scipy's); returns how many.
+    """Limit every BLAS loaded in this process (numpy's and scipy's OpenBLAS) to ``n_threads``; returns how many.
 
     The MPC's matrices are small (<= 160 x 80): multi-threaded OpenBLAS only adds hand-off and spinning
-    cost, which on a 2-core machine made the re-linearised step 10x slower. Process-wide; called by the
-    MPC controllers and the benchmark, equivalent to ``OPENBLAS_NUM_THREADS=1`` set before start-up.
+    cost, which on a 2-core machine made the re-linearised step 10x slower. Process-wide
+    (``threadpoolctl.threadpool_limits``, not undone); called by the MPC controllers and the benchmark,
+    equivalent to ``OPENBLAS_NUM_THREADS=1`` set before start-up.
     """
-    import ctypes
+    from threadpoolctl import ThreadpoolController
 
-    names = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
-             "openblas_set_num_threads")
-    done = 0
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as fh:
-            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and ".so" in line}
-    except OSError:
-        return 0
-    for path in sorted(libs):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in names:
-            fn = getattr(lib, name, None)
-            if fn is not None:
-                fn(ctypes.c_int(n_threads))
-                done += 1
-                break
-    return done
+    blas = ThreadpoolController().select(user_api="blas")
+    blas.limit(limits=n_threads)
+    return len(blas.lib_controllers)

@@ -117,8 +117,9 @@ class MpcPidController:
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
-        ref = np.asarray(reference, dtype=float)
-        if why is None and (ref.shape != (4,) or not math.isfinite(ref.dot(ref))):
+        ref = reference if type(reference) is np.ndarray and reference.dtype == np.float64 else np.asarray(
+            reference, dtype=float)
+        if why is None and (ref.shape != (4,) or not math.isfinite(sum(ref.tolist()))):
             why = f"reference not a finite [z, roll, pitch, yaw] (shape {ref.shape})"
         if why is not None:
             self.stats.rejected_measurements += 1
@@ -217,14 +218,15 @@ class MpcPidController:
 
     def _command(self, u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray) -> Command:
         """Build an in-limit command from the chosen (finite) wrench and rates."""
-        thrust = float(u0[0])
+        thrust = u0_t = float(u0[0])
         if not self.relinearize and self._tilt:
             # tilt compensation (the level model's thrust is the vertical component), as control.pid does
-            thrust /= max(math.cos(x_at[1]) * math.cos(x_at[2]), 0.5)
+            _, a1, a2 = x_at[:3].tolist()
+            thrust /= max(math.cos(a1) * math.cos(a2), 0.5)
             if not math.isfinite(thrust):  # a non-finite predicted attitude: no tilt compensation
-                thrust = float(u0[0])
+                thrust = u0_t
         thrust = min(max(thrust, self._thrust_lo), self._thrust_hi)
-        if self.mode == CommandMode.RATES:
+        if self.mode is CommandMode.RATES:
             lim = self._rate_lim
             r0, r1, r2 = rates.tolist()
             sp = np.array([min(max(r0, -lim), lim), min(max(r1, -lim), lim), min(max(r2, -lim), lim)])
