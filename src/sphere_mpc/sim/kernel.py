@@ -303,8 +303,10 @@ def warmup() -> None:
     global _WARM
     if _WARM:
         return
+    from ..control.pid import pid3
     from ..params import Params
     from .vehicle import VehicleSim
 
     VehicleSim(Params(), duration_hint_s=0.01).advance_ticks(2 * 20)
+    pid3(np.zeros((3, 4)), np.zeros((3, 3)), 1.0, 1.0, 1.0, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     _WARM = True
