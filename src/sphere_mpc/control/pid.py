@@ -93,20 +93,31 @@ class AltitudeHold:
     def __init__(self, params: Params) -> None:
         self.params = params
         self.dt_s = 1.0 / params.timing.outer_rate_hz
+        pid, v = params.pid, params.vehicle
+        # constants looked up once: this runs every outer cycle
+        self._k = (v.hover_thrust_n, pid.altitude_kp_n_m, pid.altitude_ki_n_m_s * self.dt_s, pid.altitude_kd_n_s_m,
+                   pid.altitude_integral_limit_n, pid.tilt_compensation, 4 * v.rotor_thrust_min_n,
+                   4 * v.rotor_thrust_max_n)
         self.reset()
 
     def reset(self) -> None:
         self.integral_n = 0.0
 
+    def thrust(self, z_ref_m: float, z_m: float, vz_m_s: float, roll_rad: float, pitch_rad: float) -> float:
+        """Thrust (N) from plain floats: altitude error, vertical rate, tilt."""
+        hover, kp, ki_dt, kd, lim, tilt, lo, hi = self._k
+        e = z_ref_m - z_m
+        i = self.integral_n + ki_dt * e
+        self.integral_n = i = lim if i > lim else (-lim if i < -lim else i)
+        thrust = hover + kp * e + i - kd * vz_m_s
+        if tilt:
+            c = math.cos(roll_rad) * math.cos(pitch_rad)
+            thrust /= c if c > 0.5 else 0.5
+        return lo if thrust < lo else (hi if thrust > hi else thrust)
+
     def update(self, z_ref_m: float, m: Measurement) -> float:
-        pid = self.params.pid
-        e = z_ref_m - m.z_m
-        lim = pid.altitude_integral_limit_n
-        self.integral_n = min(max(self.integral_n + pid.altitude_ki_n_m_s * e * self.dt_s, -lim), lim)
-        thrust = (self.params.vehicle.hover_thrust_n + pid.altitude_kp_n_m * e + self.integral_n
-                  - pid.altitude_kd_n_s_m * m.vz_m_s)
         roll, pitch, _ = m.euler_rad.tolist()
-        return tilt_compensate(self.params, thrust, roll, pitch)
+        return self.thrust(z_ref_m, m.z_m, m.vz_m_s, roll, pitch)
 
 
 def tilt_compensate(params: Params, thrust_n: float, roll_rad: float, pitch_rad: float) -> float:
@@ -155,9 +166,9 @@ class PidController:
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
             return self._last
         e0, e1, e2 = measurement.euler_rad.tolist()
-        _, ref_roll, ref_pitch, ref_yaw = reference.tolist()
-        r0, r1, r2 = pid3(self._states, self._gains, *self._law, ref_roll - e0, ref_pitch - e1,
-                          wrap_angle(ref_yaw - e2), e0, e1, e2)
-        thrust = self.altitude.update(reference[0], measurement)
-        self._last = Command(CommandMode.RATES, np.array([r0, r1, r2]), thrust)
+        z_ref, ref_roll, ref_pitch, ref_yaw = reference.tolist()
+        rates = pid3(self._states, self._gains, *self._law, ref_roll - e0, ref_pitch - e1,
+                     wrap_angle(ref_yaw - e2), e0, e1, e2)
+        thrust = self.altitude.thrust(z_ref, measurement.z_m, measurement.vz_m_s, e0, e1)
+        self._last = Command(CommandMode.RATES, np.array(rates), thrust)
         return self._last

@@ -230,13 +230,12 @@ class VehicleSim:
         head, tail = self.C[K.C_Q_HEAD], self.C[K.C_Q_TAIL]
         if tail - head >= self.QUEUE_ROWS:
             raise RuntimeError("command queue overflow: latency too long for the queue")  # pragma: no cover
-        row = self.queue[tail % self.QUEUE_ROWS]
-        row[0] = arrival_t_s
         if isinstance(command, Command):
-            row[1] = float(command.mode)
-            row[2:5] = command.setpoint
-            row[5] = command.thrust_n
+            s0, s1, s2 = command.setpoint.tolist()
+            self.queue[tail % self.QUEUE_ROWS] = (arrival_t_s, float(command.mode), s0, s1, s2, command.thrust_n)
         else:
+            row = self.queue[tail % self.QUEUE_ROWS]
+            row[0] = arrival_t_s
             row[1:6] = command
         self.C[K.C_Q_TAIL] = tail + 1
 
@@ -261,9 +260,9 @@ class VehicleSim:
     # ---- measurements ---------------------------------------------------------------------------------
     def measurement(self) -> Measurement:
         """The flight controller's latest filtered measurement."""
-        m = self.S[K.S_MEAS:K.S_MEAS + 9]
+        m = self.S[K.S_MEAS:K.S_MEAS + 9].copy()  # one private copy; the two views below share it
         z, vz, volt = m[6:9].tolist()
-        return Measurement(self.k / self.base_hz, m[0:3].copy(), m[3:6].copy(), z, vz, volt)
+        return Measurement(self.k / self.base_hz, m[0:3], m[3:6], z, vz, volt)
 
     def true_state(self) -> np.ndarray:
         return self.x.copy()
