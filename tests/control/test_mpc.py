@@ -171,6 +171,10 @@ def test_relinearised_fast_path_matches_cvxpy_and_generic_path(big):
                                    res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
         np.testing.assert_allclose(res.rates_at(k, include_disturbance=False),
                                    res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
+        # the compiled first-input-and-rates pass (Tm) of the re-linearised path
+        lazy = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)
+        np.testing.assert_allclose(lazy.input_and_rates(k), np.concatenate(
+            [res_g.plan[0], res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8]]), atol=1e-6)
 
 
 def test_block_toeplitz_condensing_equals_dense_qp_terms():

@@ -27,22 +27,24 @@ from ..model.linear import zoh
 
 
 @numba.njit(cache=True)
-def _nb_apply_stacked(mat: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int) -> np.ndarray:
-    """``mat [x; ubuf[row0]; ...; ubuf[row0 + k - 1]; 1]`` with k = (columns - n - 1) / m, shape (n,)."""
+def _nb_propagate(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, cur: np.ndarray) -> None:
+    """Step ``x <- A_p x + B_p u_p + c_p`` through the pieces, ``pieces[p] = [A_p | B_p | c_p]`` (n x n+m+1),
+    with ``u_p = ubuf[row0 + p]``; the final state goes to ``cur`` (n,). (The output is passed in: boxing an
+    array allocated inside costs more than the arithmetic.)"""
     n = x.shape[0]
     m = ubuf.shape[1]
-    k = (mat.shape[1] - n - 1) // m
-    out = np.empty(n)
-    last = mat.shape[1] - 1
-    for i in range(n):
-        s = mat[i, last]
-        for j in range(n):
-            s += mat[i, j] * x[j]
-        for p in range(k):
+    cur[:] = x
+    nxt = np.empty(n)
+    for p in range(pieces.shape[0]):
+        mat = pieces[p]
+        for i in range(n):
+            s = mat[i, n + m]
+            for j in range(n):
+                s += mat[i, j] * cur[j]
             for q in range(m):
-                s += mat[i, n + m * p + q] * ubuf[row0 + p, q]
-        out[i] = s
-    return out
+                s += mat[i, n + q] * ubuf[row0 + p, q]
+            nxt[i] = s
+        cur[:] = nxt
 
 
 class SegmentPropagator:
@@ -58,6 +60,7 @@ class SegmentPropagator:
         self.w_c = np.asarray(w_c, dtype=float)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._stacked: dict[tuple[int, ...], np.ndarray] = {}
+        self._pieces: dict[tuple[int, ...], np.ndarray] = {}
 
     def discrete(self, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A_h, B_h, c_h)`` of the exact ZOH over ``h_s`` seconds."""
@@ -67,6 +70,7 @@ class SegmentPropagator:
             d = zoh(self.a_c, self.b_c, key * 1e-9, self.w_c)
             if len(self._cache) > 64:
                 self._cache.clear()
+                self._pieces.clear()
             self._cache[key] = d
         return d
 
@@ -76,6 +80,24 @@ class SegmentPropagator:
         ``c_h`` is the absolute-form offset (``DiscreteModel.offset`` of the same linearisation).
         """
         self._cache[int(round(h_s * 1e9))] = discrete
+        self._pieces.clear()
+        self._stacked.clear()
+
+    def pieces(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
+        """``[A_p | B_p | c_p]`` of each piece, shape (k, n, n + m + 1), for these lengths (ns); cached."""
+        arr = self._pieces.get(lengths_ns)
+        if arr is None:
+            n, m = self.b_c.shape
+            arr = np.empty((len(lengths_ns), n, n + m + 1))
+            for p, h_ns in enumerate(lengths_ns):
+                a, b, c = self.discrete(h_ns * 1e-9)
+                arr[p, :, :n] = a
+                arr[p, :, n:n + m] = b
+                arr[p, :, n + m] = c
+            if len(self._pieces) > 256:
+                self._pieces.clear()
+            self._pieces[lengths_ns] = arr
+        return arr
 
     def stacked(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
         """``L (8, 8 + 4 m + 1)`` with ``x_end = L [x; u_1; ...; u_m; 1]`` over pieces of these lengths (ns)."""
@@ -132,6 +154,7 @@ class InputDelayPredictor:
         self._ub = np.empty((2 * self._cap + 1, self.u_default.size))
         self._head = 1
         self._ub[0] = self.u_default
+        _nb_propagate(np.zeros((0, 1, 1)), np.zeros(1), self._ub, 0, np.empty(1))  # compile / load once now
         self.delay_s = 0.0
         self.set_delay(delay_s)
 
@@ -214,7 +237,7 @@ class InputDelayPredictor:
                 ) -> np.ndarray:
         """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent.
 
-        One product with the propagator's stacked matrix for this pattern of piece lengths (cached).
+        One compiled pass through the pieces' discretisations (cached by the pattern of piece lengths).
         """
         if t_to_s <= t_from_s:
             return x
@@ -239,4 +262,6 @@ class InputDelayPredictor:
         lens.reverse()
         if type(x) is not np.ndarray:
             x = np.asarray(x, dtype=float)
-        return _nb_apply_stacked(propagator.stacked(tuple(lens)), x, self._ub, self._head + first)
+        out = np.empty(x.shape[0])
+        _nb_propagate(propagator.pieces(tuple(lens)), x, self._ub, self._head + first, out)
+        return out

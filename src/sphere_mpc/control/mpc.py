@@ -96,9 +96,9 @@ def _nb_shortcut(k: np.ndarray, x: np.ndarray, ref: np.ndarray, d: np.ndarray, l
 
 
 @numba.njit(cache=True)
-def _nb_input_rates(pz: np.ndarray, pw: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``P_z z + P_w w`` (7,): first wrench and Tm's rates in one pass."""
-    out = np.empty(pz.shape[0])
+def _nb_input_rates(pz: np.ndarray, pw: np.ndarray, z: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """``out = P_z z + P_w w`` (7,): first wrench and Tm's rates in one pass. (Outputs are passed in: boxing
+    an array allocated inside costs more than the arithmetic.)"""
     for i in range(pz.shape[0]):
         s = 0.0
         for j in range(z.shape[0]):
@@ -106,7 +106,39 @@ def _nb_input_rates(pz: np.ndarray, pw: np.ndarray, z: np.ndarray, w: np.ndarray
         for j in range(w.shape[0]):
             s += pw[i, j] * w[j]
         out[i] = s
-    return out
+
+
+@numba.njit(cache=True)
+def _nb_rollout_input_rates(a: np.ndarray, bw: np.ndarray, off: np.ndarray, dvec: np.ndarray, x0: np.ndarray,
+                            w: np.ndarray, mix: np.ndarray, k: int, out: np.ndarray) -> None:
+    """``out = [M w_0 (4); rates of x_(k+1) (3)]`` for ``x+ = A x + Bw w_j + off + dvec`` minus the rates of the
+    disturbance-only response ``x+ = A x + dvec`` from 0 (Tm excludes the disturbance term), shape (7,)."""
+    n = x0.shape[0]
+    xf = x0.copy()
+    xd = np.zeros(n)
+    nf = np.empty(n)
+    nd = np.empty(n)
+    for step in range(k + 1):
+        for i in range(n):
+            s = 0.0
+            sd = 0.0
+            for j in range(n):
+                s += a[i, j] * xf[j]
+                sd += a[i, j] * xd[j]
+            u = 0.0
+            for q in range(4):
+                u += bw[i, q] * w[4 * step + q]
+            nf[i] = s + (u + off[i] + dvec[i])
+            nd[i] = sd + dvec[i]
+        xf[:] = nf
+        xd[:] = nd
+    for i in range(4):
+        s = 0.0
+        for q in range(4):
+            s += mix[i, q] * w[q]
+        out[i] = s
+    for i in range(3):
+        out[4 + i] = xf[5 + i] - xd[5 + i]
 
 
 @numba.njit(cache=True)
@@ -184,6 +216,24 @@ def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.nda
                         v += 2.0 * rw[p, q]
                     h[4 * ii + p, 4 * jj + q] = v
                     h[4 * jj + q, 4 * ii + p] = v
+
+
+_WARM = [False]
+
+
+def _warm_up_kernels() -> None:
+    """Compile (or load from numba's cache) every kernel once, so no control cycle pays for it."""
+    if _WARM[0]:
+        return
+    n, nu = N_STATES, 4 * 2
+    z, w, out = np.zeros(17), np.zeros(nu), np.empty(7)
+    _nb_shortcut(np.zeros((nu, 17)), np.zeros(n), np.zeros(4), np.zeros(4), 0.0, 1.0, z, w)
+    _nb_input_rates(np.zeros((7, 17)), np.zeros((7, nu)), z, w, out)
+    a, bw = np.eye(n), np.zeros((n, 4))
+    _nb_rollout_input_rates(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), w, np.eye(4), 0, out)
+    _nb_condense(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4), np.ones(4), np.eye(4), np.zeros(4), 2,
+                 np.empty((nu, nu)), np.empty(nu))
+    _WARM[0] = True
 
 
 @dataclass(frozen=True)
@@ -285,7 +335,14 @@ class MpcResult:
         if self._states is None and self._src is not None and self._src[0] == "fixed":
             _, mpc, w, z = self._src
             pz, pw = mpc._input_rate_blocks(k)
-            return _nb_input_rates(pz, pw, z, w)
+            out = np.empty(7)
+            _nb_input_rates(pz, pw, z, w, out)
+            return out
+        if self._states is None and self._src is not None and self._src[0] == "rollout":
+            _, mpc, w, a, bw, off, dvec, x0 = self._src
+            out = np.empty(7)
+            _nb_rollout_input_rates(a, bw, off, dvec, x0, w, mpc.M, k, out)
+            return out
         return np.concatenate([self.first_input(), self.rates_at(k, include_disturbance=False)])
 
     def rates_at(self, k: int, include_disturbance: bool = True) -> np.ndarray:
@@ -468,6 +525,7 @@ class LinearMPC:
         self._rw_small = np.ascontiguousarray(self.M.T @ self.R @ self.M)
         self._nu = N_INPUTS * self.horizon
         self._solvers: dict[str, daqp.Model] = {}
+        _warm_up_kernels()
 
     # ----- solving ---------------------------------------------------------------------------------
     def _constraints(self, t: dict[str, np.ndarray], x0: np.ndarray, dist: np.ndarray

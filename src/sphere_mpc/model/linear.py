@@ -21,6 +21,7 @@ with ``offset = x_lin + c - A x_lin - B u_lin`` (at hover this is gravity's effe
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -154,9 +155,9 @@ class DiscreteModel:
     B_c: np.ndarray
     f_lin: np.ndarray
 
-    @property
+    @functools.cached_property
     def offset(self) -> np.ndarray:
-        """Absolute-coordinate affine term: ``x[k+1] = A x[k] + B u[k] + offset``, shape (8,)."""
+        """Absolute-coordinate affine term: ``x[k+1] = A x[k] + B u[k] + offset``, shape (8,) (formed once)."""
         return self.x_lin + self.c - self.A @ self.x_lin - self.B @ self.u_lin
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -172,7 +173,7 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
     """Linearise eq. 14 at ``(x (8,), u (4,))`` and discretise it exactly (ZOH) over ``dt_s`` seconds."""
     x = np.asarray(x, dtype=float).reshape(N_STATES)
     u = np.asarray(u, dtype=float).reshape(N_INPUTS)
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+    if not (np.isfinite(x).all() and np.isfinite(u).all()):
         raise ConfigError("linearize: non-finite state or input")
     if abs(math.cos(x[2])) < 1e-6:
         raise ConfigError("linearize: pitch at +-90 deg (Euler singularity)")
