@@ -214,3 +214,24 @@ def test_fractional_delay_split_against_solve_ivp():
     sol = solve_ivp(lambda t, y: a_c @ y + b_c @ (u_prev2 if t < 0.01 else u_prev), (0, h), x0,
                     rtol=1e-12, atol=1e-14, max_step=1e-3)
     np.testing.assert_allclose(phi @ x0 + g0 @ u_prev + g1 @ u_prev2, sol.y[:, -1], rtol=1e-7, atol=1e-9)
+
+
+def test_compiled_linearize_equals_jacobians_dynamics_and_scipy_zoh():
+    """linearize()'s one compiled call gives what jacobians(), dynamics() and an scipy expm ZOH give."""
+    params = Params()
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x = np.concatenate([rng.normal(0, 0.4, 4), rng.normal(0, 1.0, 4)])
+        u = np.array([13.0, 0.0, 0.0, 0.0]) + rng.normal(0, 0.2, 4)
+        m = linearize(params, x, u, 0.01)
+        a_c, b_c = jacobians(params, x, u)
+        f0 = dynamics(params, x, u)
+        np.testing.assert_allclose(m.A_c, a_c, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(m.B_c, b_c, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(m.f_lin, f0, rtol=1e-14, atol=1e-14)
+        aug = np.zeros((13, 13))
+        aug[:8, :8], aug[:8, 8:12], aug[:8, 12] = a_c, b_c, f0
+        e = expm(aug * 0.01)
+        np.testing.assert_allclose(m.A, e[:8, :8], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(m.B, e[:8, 8:12], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(m.c, e[:8, 12], rtol=1e-13, atol=1e-14)

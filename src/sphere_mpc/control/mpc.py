@@ -45,7 +45,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri
 
 from ..errors import ConfigError
-from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model
+from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model, zoh
 from ..model.mixer import mixer_matrix
 from ..params import Params
 
@@ -233,6 +233,7 @@ def _warm_up_kernels() -> None:
     _nb_rollout_input_rates(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), w, np.eye(4), 0, out)
     _nb_condense(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4), np.ones(4), np.eye(4), np.zeros(4), 2,
                  np.empty((nu, nu)), np.empty(nu))
+    zoh(np.zeros((n, n)), np.zeros((n, 4)), 0.01, np.zeros(n))  # the compiled expm behind every ZOH
     _WARM[0] = True
 
 

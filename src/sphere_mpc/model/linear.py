@@ -25,6 +25,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.linalg import expm
 
@@ -117,6 +118,103 @@ def jacobians(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> t
     return a, b
 
 
+_PADE13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+                    129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+                    40840800.0, 960960.0, 16380.0, 182.0, 1.0])
+
+
+@numba.njit(cache=True)
+def _nb_expm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``e^A`` by scaling and squaring with the [13/13] Pade approximant (Higham 2005, the algorithm behind
+    ``scipy.linalg.expm`` at its highest degree: backward error below the unit roundoff); ``b`` the Pade
+    coefficients. Compiled: for the 13 x 13 augmented ZOH matrices scipy's per-call overhead dominates."""
+    n = a.shape[0]
+    norm1 = 0.0
+    for j in range(n):
+        c = 0.0
+        for i in range(n):
+            c += abs(a[i, j])
+        norm1 = max(norm1, c)
+    s = 0
+    if norm1 > 5.371920351148152:
+        s = int(math.ceil(math.log2(norm1 / 5.371920351148152)))
+    sa = a * (0.5 ** s)
+    ident = np.eye(n)
+    a2 = sa @ sa
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    u = sa @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
+    r = np.ascontiguousarray(np.linalg.solve(v - u, v + u))
+    for _ in range(s):
+        r = r @ r
+    return r
+
+
+@numba.njit(cache=True)
+def _nb_linearize(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx: float, jy: float, jz: float,
+                  dt_s: float, pade: np.ndarray, a_c: np.ndarray, b_c: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """:func:`jacobians` and :func:`dynamics` (the same formulas) into ``a_c``, ``b_c``, ``f0`` and the
+    augmented ZOH exponential ``e^([A_c B_c f0; 0] dt)`` (13 x 13) returned, in one compiled call."""
+    phi, th = x[1], x[2]
+    p, q, r = x[5], x[6], x[7]
+    sp, cp = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(th), math.cos(th)
+    tt = st / ct
+    sec2 = 1.0 / (ct * ct)
+    f0[0] = x[4]
+    f0[1] = p + q * sp * tt + r * cp * tt
+    f0[2] = q * cp - r * sp
+    f0[3] = (q * sp + r * cp) / ct
+    f0[4] = u[0] / mass * ct * cp - gravity
+    f0[5] = (u[1] + (jy - jz) * q * r) / jx
+    f0[6] = (u[2] + (jz - jx) * p * r) / jy
+    f0[7] = (u[3] + (jx - jy) * p * q) / jz
+    a_c[:, :] = 0.0
+    a_c[0, 4] = 1.0
+    a_c[1, 1] = (q * cp - r * sp) * tt
+    a_c[1, 2] = (q * sp + r * cp) * sec2
+    a_c[1, 5] = 1.0
+    a_c[1, 6] = sp * tt
+    a_c[1, 7] = cp * tt
+    a_c[2, 1] = -q * sp - r * cp
+    a_c[2, 6] = cp
+    a_c[2, 7] = -sp
+    a_c[3, 1] = (q * cp - r * sp) / ct
+    a_c[3, 2] = (q * sp + r * cp) * st * sec2
+    a_c[3, 6] = sp / ct
+    a_c[3, 7] = cp / ct
+    a_c[4, 1] = -u[0] / mass * ct * sp
+    a_c[4, 2] = -u[0] / mass * st * cp
+    a_c[5, 6] = (jy - jz) * r / jx
+    a_c[5, 7] = (jy - jz) * q / jx
+    a_c[6, 5] = (jz - jx) * r / jy
+    a_c[6, 7] = (jz - jx) * p / jy
+    a_c[7, 5] = (jx - jy) * q / jz
+    a_c[7, 6] = (jx - jy) * p / jz
+    b_c[:, :] = 0.0
+    b_c[4, 0] = ct * cp / mass
+    b_c[5, 1] = 1.0 / jx
+    b_c[6, 2] = 1.0 / jy
+    b_c[7, 3] = 1.0 / jz
+    n, m = 8, 4
+    aug = np.zeros((n + m + 1, n + m + 1))
+    for i in range(n):
+        for j in range(n):
+            aug[i, j] = a_c[i, j] * dt_s
+        for j in range(m):
+            aug[i, n + j] = b_c[i, j] * dt_s
+        aug[i, n + m] = f0[i] * dt_s
+    return _nb_expm(aug, pade)
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """``e^A``: compiled [13/13] Pade for finite input, ``scipy.linalg.expm`` otherwise."""
+    if np.isfinite(a).all():
+        return _nb_expm(a, _PADE13)
+    return expm(a)
+
+
 def zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float, w_c: np.ndarray | None = None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact zero-order hold of ``dx/dt = A_c x + B_c u + w_c`` over ``dt_s`` (one augmented expm).
@@ -132,7 +230,7 @@ def zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float, w_c: np.ndarray | None = 
     aug[:n, n:n + m] = b_c
     if w_c is not None:
         aug[:n, n + m] = w_c
-    e = expm(aug * dt_s)
+    e = _expm(aug * dt_s)
     return e[:n, :n], e[:n, n:n + m], e[:n, n + m].copy()
 
 
@@ -179,9 +277,14 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
         raise ConfigError("linearize: pitch at +-90 deg (Euler singularity)")
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ConfigError(f"linearize: dt_s must be > 0, got {dt_s!r}")
-    a_c, b_c = jacobians(params, x, u)
-    f0 = dynamics(params, x, u)
-    a, b, c = zoh(a_c, b_c, dt_s, f0)
+    v = _vehicle(params)
+    jx, jy, jz = v.inertia_kg_m2
+    a_c, b_c, f0 = np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_INPUTS)), np.empty(N_STATES)
+    # jacobians(), dynamics() and zoh() in one compiled call (the same formulas; tested against them)
+    e = _nb_linearize(x, u, float(v.mass_kg), float(v.gravity_m_s2), float(jx), float(jy), float(jz), float(dt_s),
+                      _PADE13, a_c, b_c, f0)
+    n, m = N_STATES, N_INPUTS
+    a, b, c = e[:n, :n], e[:n, n:n + m], e[:n, n + m].copy()
     return DiscreteModel(A=a, B=b, C=C_OUTPUT.copy(), c=c, dt_s=float(dt_s), x_lin=x.copy(), u_lin=u.copy(),
                          A_c=a_c, B_c=b_c, f_lin=f0)
 
