@@ -220,3 +220,29 @@ def test_closed_loop_ablation_switches_change_results():
     md = sim.simulate(params, d, sc).metrics()
     assert c.detector.fire_count > 0 and d.detector.fire_count == 0
     assert mc["max_error_deg"] != md["max_error_deg"]
+
+
+@pytest.mark.parametrize("variant", ["mpc-pid", "mpc"])
+def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
+    """The fixed model's one-call fast path (delay prediction + unconstrained shortcut + Tm) gives the commands
+    of the separate steps (predictor.predict, LinearMPC.solve, input_and_rates), DAQP cycles and detector
+    firings included."""
+    params = Params()
+    rng = np.random.default_rng(4)
+    fused, plain = MpcPidController(params, variant), MpcPidController(params, variant)
+    plain.mpc.solve = plain.mpc.solve  # an instance attribute: the controller takes the separate steps
+    for c in (fused, plain):
+        c.set_input_delay(0.03)
+    ref = np.array([0.0, np.radians(30), 0.0, 0.0])
+    for j in range(120):
+        t = 0.01 * j
+        e = np.radians([30.0 * min(1.0, j / 40), 0.0, 0.0]) + rng.normal(0, 0.05, 3)
+        w = rng.normal(0, 0.3, 3) + (rng.normal(0, 2.0, 3) if j % 17 == 5 else 0.0)
+        m = Measurement(t_s=t, euler_rad=e, rates_rad_s=w, z_m=0.02 * rng.normal(), vz_m_s=0.1 * rng.normal(),
+                        voltage_v=12.0)
+        a, b = fused.update(t, m, ref), plain.update(t, m, ref)
+        np.testing.assert_allclose(a.setpoint, b.setpoint, rtol=1e-9, atol=1e-11)
+        assert a.thrust_n == pytest.approx(b.thrust_n, rel=1e-12)
+    assert fused.mpc.counts["shortcut"] > 0 and fused.mpc.counts["daqp"] > 0
+    assert fused.mpc.counts == plain.mpc.counts
+    assert fused.detector.fire_count == plain.detector.fire_count > 0

@@ -47,6 +47,9 @@ def _nb_propagate(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int
         cur[:] = nxt
 
 
+_NO_PIECES = np.zeros((0, 8, 13))  # an empty window (no propagation)
+
+
 class SegmentPropagator:
     """Exact propagation of ``dx/dt = A_c x + B_c u + w_c`` over pieces of constant input.
 
@@ -233,14 +236,12 @@ class InputDelayPredictor:
         while len(ts) >= 2 and ts[1] + d <= horizon:
             self._popleft()
 
-    def predict(self, propagator: SegmentPropagator, x: np.ndarray, t_from_s: float, t_to_s: float
-                ) -> np.ndarray:
-        """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent.
-
-        One compiled pass through the pieces' discretisations (cached by the pattern of piece lengths).
-        """
+    def window(self, propagator: SegmentPropagator, t_from_s: float, t_to_s: float) -> tuple[np.ndarray, int]:
+        """``(pieces, row0)`` of the window ``[t_from_s, t_to_s]``: the discretisations of its pieces (see
+        :meth:`SegmentPropagator.pieces`) and the row of ``_ub`` holding the first piece's input (the others
+        follow in consecutive rows). Empty pieces for an empty window."""
         if t_to_s <= t_from_s:
-            return x
+            return _NO_PIECES, 0
         # one backward pass over the (short) buffer: the pieces from t_to back to t_from. The commands used
         # are consecutive: the one in effect at t_from (or u_default) and those taking effect inside the window.
         d = self.delay_s
@@ -260,8 +261,19 @@ class InputDelayPredictor:
             j -= 1
         lens.append(int(round((t - t_from_s) * 1e9)))
         lens.reverse()
+        return propagator.pieces(tuple(lens)), self._head + first
+
+    def predict(self, propagator: SegmentPropagator, x: np.ndarray, t_from_s: float, t_to_s: float
+                ) -> np.ndarray:
+        """State at ``t_to_s`` from ``x`` measured at ``t_from_s`` under the commands already sent.
+
+        One compiled pass through the pieces' discretisations (cached by the pattern of piece lengths).
+        """
+        if t_to_s <= t_from_s:
+            return x
+        pieces, row0 = self.window(propagator, t_from_s, t_to_s)
         if type(x) is not np.ndarray:
             x = np.asarray(x, dtype=float)
         out = np.empty(x.shape[0])
-        _nb_propagate(propagator.pieces(tuple(lens)), x, self._ub, self._head + first, out)
+        _nb_propagate(pieces, x, self._ub, row0, out)
         return out

@@ -48,6 +48,7 @@ from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model, zoh
 from ..model.mixer import mixer_matrix
 from ..params import Params
+from .delay import _NO_PIECES, _nb_propagate
 
 #: States the disturbance term acts on (Algorithm 2: z-rate and body rates): z_dot, p, q, r.
 DISTURBANCE_STATES = (4, 5, 6, 7)
@@ -218,6 +219,25 @@ def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.nda
                     h[4 * jj + q, 4 * ii + p] = v
 
 
+@numba.njit(cache=True)
+def _nb_fixed_step(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k: np.ndarray, ref: np.ndarray,
+                   d: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, x0: np.ndarray,
+                   z: np.ndarray, w: np.ndarray, ur: np.ndarray) -> int:
+    """One fixed-model step without the QP solver: ``x0`` = x propagated through the delay pieces
+    (:func:`.delay._nb_propagate`), then :func:`_nb_shortcut` from x0 and, if the unconstrained minimiser is
+    inside the rotor bounds, Tm's products :func:`_nb_input_rates` into ``ur``. Returns 0 (bounds violated
+    or non-finite: the QP solver is needed), 1 (``w`` optimal, ``ur`` finite), 2 (``w`` optimal, ``ur`` not
+    finite)."""
+    _nb_propagate(pieces, x, ubuf, row0, x0)
+    if not _nb_shortcut(k, x0, ref, d, lo, hi, z, w):
+        return 0
+    _nb_input_rates(pz, pw, z, w, ur)
+    s = 0.0
+    for i in range(ur.shape[0]):
+        s += ur[i] * ur[i]
+    return 1 if math.isfinite(s) else 2
+
+
 _WARM = [False]
 
 
@@ -234,6 +254,8 @@ def _warm_up_kernels() -> None:
     _nb_condense(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4), np.ones(4), np.eye(4), np.zeros(4), 2,
                  np.empty((nu, nu)), np.empty(nu))
     zoh(np.zeros((n, n)), np.zeros((n, 4)), 0.01, np.zeros(n))  # the compiled expm behind every ZOH
+    _nb_fixed_step(_NO_PIECES, np.zeros(n), np.zeros((1, 4)), 0, np.zeros((nu, 17)), np.zeros(4), np.zeros(4), 0.0, 1.0,
+                   np.zeros((7, 17)), np.zeros((7, nu)), np.empty(n), z, w, out)
     _WARM[0] = True
 
 
@@ -661,6 +683,30 @@ class LinearMPC:
                                 iterations=int(info.get("iterations", 0)))
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("fixed", self, w, z))
+
+    def fixed_step(self, pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, ref: np.ndarray,
+                   dist: np.ndarray | None, k: int) -> tuple[np.ndarray, MpcResult | None, np.ndarray | None]:
+        """The controller's fixed-model fast path in one compiled call: delay propagation of ``x`` through
+        ``pieces`` (inputs from ``ubuf[row0:]``, see ``InputDelayPredictor.window``), the unconstrained
+        shortcut of :meth:`solve` and :meth:`MpcResult.input_and_rates` ``(k)``.
+
+        Returns ``(x0, result, ur)``; ``result`` is None when the QP solver is needed (call :meth:`solve`
+        with ``x0``), ``ur`` None when it is not finite. The same numbers as ``predict`` + ``solve`` +
+        ``input_and_rates`` (tested).
+        """
+        t0 = time.perf_counter()
+        x0 = np.empty(N_STATES)
+        z = np.empty(17)
+        w = np.empty(self._nu)
+        ur = np.empty(7)
+        pz, pw = self._input_rate_blocks(k)
+        flag = _nb_fixed_step(pieces, x, ubuf, row0, self._k_stack, ref, self._zero_d if dist is None else dist,
+                              self._lo_scalar, self._hi_scalar, pz, pw, x0, z, w, ur)
+        if flag == 0 or not self.unconstrained_shortcut:
+            return x0, None, None
+        self.counts["shortcut"] += 1
+        res = MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
+        return x0, res, (ur if flag == 1 else None)
 
     def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, ...]:
         """Output-row-only QP terms for a re-linearised model (no terminal cost, held reference).

@@ -35,7 +35,7 @@ from ..errors import ConfigError
 from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
 from .base import Command, CommandMode, ControllerStats, Measurement
-from .delay import InputDelayPredictor, SegmentPropagator
+from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator
 from .disturbance import DisturbanceDetector
 from .mpc import LinearMPC, MpcResult, limit_blas_threads
 from .pid import wrap_angle
@@ -165,18 +165,35 @@ class MpcPidController:
             dist = None  # no disturbance term: the plain QP
             self.last_disturbance = self._zero4
         self._prev_x, self._prev_t = x, t_meas
-        # eq. 8-11: state when the new command takes effect
-        if self.delay_compensation:
-            x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
+        res = ur = None
+        if model is None and self.mpc._fast and "solve" not in self.mpc.__dict__ and "predict" not in vars(
+                self.predictor):
+            # fixed model: delay prediction, unconstrained shortcut and Tm in one compiled call; the same numbers
+            # as the steps below (tested); res is None when the QP solver is needed
+            if self.delay_compensation:
+                pieces, row0 = self.predictor.window(prop, t_meas, t_s + self.input_delay_s)
+            else:
+                pieces, row0 = _NO_PIECES, 0
+            x0, res, ur = self.mpc.fixed_step(pieces, x, self.predictor._ub, row0, ref, dist, self.lookahead - 1)
         else:
-            x0 = x
-        res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
+            # eq. 8-11: state when the new command takes effect
+            if self.delay_compensation:
+                x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
+            else:
+                x0 = x
+        if res is None:
+            res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
         step_time = time.perf_counter() - t0
         deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
         if res.ok and deadline is not None and step_time > deadline:
             res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
                             f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
-        u0, rates = self._choose(t_s, res)
+            ur = None
+        if ur is not None:  # fast path: the plan is fine and its first input and Tm rates are finite
+            self._plan, self._plan_t = res, t_s
+            u0, rates = ur[:4], ur[4:]
+        else:
+            u0, rates = self._choose(t_s, res)
         cmd = self._command(u0, rates, x0)
         self.predictor.record(t_s, u0)
         self.predictor.prune(t_s)
