@@ -658,6 +658,10 @@ class LinearMPC:
             self.counts["shortcut"] += 1
             return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
                              ("fixed", self, w, z))
+        return self._solve_fixed_daqp(z, t0)
+
+    def _solve_fixed_daqp(self, z: np.ndarray, t0: float) -> MpcResult:
+        """DAQP on the fixed-model QP for ``z = [x; r; d; 1]`` (f = G z), warm-started from its last solve."""
         if not math.isfinite(z.dot(z)):
             return self._failed("non-finite input", t0)
         f = self._g_stack.dot(z)
@@ -690,9 +694,9 @@ class LinearMPC:
         ``pieces`` (inputs from ``ubuf[row0:]``, see ``InputDelayPredictor.window``), the unconstrained
         shortcut of :meth:`solve` and :meth:`MpcResult.input_and_rates` ``(k)``.
 
-        Returns ``(x0, result, ur)``; ``result`` is None when the QP solver is needed (call :meth:`solve`
-        with ``x0``), ``ur`` None when it is not finite. The same numbers as ``predict`` + ``solve`` +
-        ``input_and_rates`` (tested).
+        Returns ``(x0, result, ur)``; when the unconstrained minimiser violates a rotor bound, ``result`` is
+        DAQP's (as from :meth:`solve`) and ``ur`` None; ``ur`` is also None when it is not finite. The same
+        numbers as ``predict`` + ``solve`` + ``input_and_rates`` (tested).
         """
         t0 = time.perf_counter()
         x0 = np.empty(N_STATES)
@@ -703,7 +707,7 @@ class LinearMPC:
         flag = _nb_fixed_step(pieces, x, ubuf, row0, self._k_stack, ref, self._zero_d if dist is None else dist,
                               self._lo_scalar, self._hi_scalar, pz, pw, x0, z, w, ur)
         if flag == 0 or not self.unconstrained_shortcut:
-            return x0, None, None
+            return x0, self._solve_fixed_daqp(z, t0), None
         self.counts["shortcut"] += 1
         res = MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
         return x0, res, (ur if flag == 1 else None)

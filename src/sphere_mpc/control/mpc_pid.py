@@ -168,8 +168,8 @@ class MpcPidController:
         res = ur = None
         if model is None and self.mpc._fast and "solve" not in self.mpc.__dict__ and "predict" not in vars(
                 self.predictor):
-            # fixed model: delay prediction, unconstrained shortcut and Tm in one compiled call; the same numbers
-            # as the steps below (tested); res is None when the QP solver is needed
+            # fixed model: delay prediction, unconstrained shortcut and Tm in one compiled call (DAQP when a rotor
+            # bound is violated); the same numbers as the steps below (tested)
             if self.delay_compensation:
                 pieces, row0 = self.predictor.window(prop, t_meas, t_s + self.input_delay_s)
             else:
