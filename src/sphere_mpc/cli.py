@@ -20,6 +20,7 @@ import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from . import __version__  # noqa: E402
+from .atomic import atomic_write_text  # noqa: E402
 from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError  # noqa: E402
 
 EXIT_USAGE = 2
@@ -143,6 +144,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(params, controller, scenario)
     metrics = result.metrics()
     metrics["switches"] = switches
+    if result.stop_reason != "completed":
+        print(f"warning: the run stopped early: {result.stop_reason} at t={result.t_s[-1]:.3f} s "
+              f"(metrics cover the run so far)", file=sys.stderr)
     if out is not None:
         from .experiments.plots import plot_runs
         from .params import params_to_toml
@@ -150,11 +154,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         stem = f"{args.controller}_{scenario.kind}_{scenario.axis}_seed{scenario.seed}"
         # what it takes to rerun this exact run: --params FILE --scenario-file FILE with the same controller
-        (out / f"{stem}.params.toml").write_text(params_to_toml(params))
-        (out / f"{stem}.scenario.toml").write_text(scenario_to_toml(scenario))
+        atomic_write_text(out / f"{stem}.params.toml", params_to_toml(params))
+        atomic_write_text(out / f"{stem}.scenario.toml", scenario_to_toml(scenario))
         metrics["csv"] = str(result.write_csv(out / f"{stem}.csv"))
         metrics["plot"] = str(plot_runs([result], out / f"{stem}.png"))
-        (out / f"{stem}.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")
+        atomic_write_text(out / f"{stem}.json", json.dumps(_json_safe(metrics), indent=2) + "\n")
     if args.json:
         print_json(metrics)
     else:
@@ -213,7 +217,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         results.append(simulate(params, ctrl, sc))
     plot = plot_runs(results, out / "step30_roll.png")
     summary = {r.controller_name: _json_safe(r.metrics()) for r in results}
-    (out / "step30_roll.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "step30_roll.json", json.dumps(summary, indent=2) + "\n")
     for r in results:
         m = r.metrics()
         print(f"{r.controller_name:8s} rmse {m['rmse_deg']:.2f} deg, overshoot {m['overshoot_deg']:.2f} deg, "

@@ -195,6 +195,8 @@ class EscParams:
         _positive("esc.coeff_rotor_speed", self.coeff_rotor_speed)
         _finite("esc.coeff_voltage", self.coeff_voltage)
         _positive("esc.calibration_voltage_v", self.calibration_voltage_v)
+        _finite("esc.duty_min", self.duty_min)
+        _finite("esc.duty_max", self.duty_max)
         if self.duty_min >= self.duty_max:
             raise ConfigError("esc.duty_min must be below esc.duty_max")
 

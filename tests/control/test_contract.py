@@ -12,10 +12,7 @@ from sphere_mpc.params import Params
 
 
 def _controller(name):
-    try:
-        return make_controller(name, Params())
-    except ImportError as exc:  # pragma: no cover - only while a controller is being written
-        pytest.skip(f"{name} not available: {exc}")
+    return make_controller(name, Params())
 
 
 def meas(t=0.0, roll=0.0, rate=0.0, volt=12.0):
@@ -55,3 +52,14 @@ def test_bad_measurement_is_rejected_and_logged(name):
 def test_unknown_controller():
     with pytest.raises(ConfigError, match="unknown controller"):
         make_controller("lqr", Params())
+
+
+def test_pid_yaw_derivative_does_not_kick_across_pi():
+    """Holding yaw near +-180 deg: the measured yaw wraps from +179.9 to -179.9 deg; the commanded yaw rate
+    must stay small (a 360 deg jump in the D term's input would command the rate limit)."""
+    c = make_controller("pid", Params())
+    ref = np.array([1.0, 0.0, 0.0, math.pi])
+    for k, yaw in enumerate([math.radians(179.9), math.radians(-179.9), math.radians(-179.8)]):
+        m = Measurement(0.01 * k, np.array([0.0, 0.0, yaw]), np.zeros(3), 1.0, 0.0, 12.0)
+        cmd = c.update(0.01 * k, m, ref)
+        assert abs(cmd.setpoint[2]) < 0.5

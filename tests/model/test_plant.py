@@ -177,3 +177,28 @@ def test_euler_conversion_round_trip():
         s = np.zeros(19)
         s[6:10] = quat_from_euler(*e)
         assert np.allclose(euler_from_state(s), e, atol=1e-9)
+
+
+def test_tilted_thrust_and_drag_forces_against_newton():
+    """Eq. 2 and the drag model: the linear acceleration of a tilted, moving vehicle equals
+    (R e_z sum F + F_drag) / m - g e_z, computed here from the rotation matrix and the drag law."""
+    p = ideal_params()
+    plant = Plant(p)
+    v = p.vehicle
+    x = pm.initial_state(p, z_m=5.0)
+    x[6:10] = quat_from_euler(0.4, -0.25, 1.0)
+    x[3:6] = [3.0, -2.0, 1.0]
+    wind = np.array([1.0, 0.5, 0.0])
+    volt = plant.terminal_voltage(x)
+    dx = plant.derivative(x, plant.duty_for_rotor_speeds(x[13:17], volt), wind=wind)
+    thrust = v.thrust_coeff_n_s2 * np.sum(x[13:17] ** 2)
+    va = x[3:6] - wind
+    drag = -(v.drag_linear_n_s_m + v.drag_quadratic_n_s2_m2 * np.linalg.norm(va)) * va
+    expected = (rotation_matrix(x[6:10])[:, 2] * thrust + drag) / v.mass_kg - np.array([0, 0, v.gravity_m_s2])
+    assert np.allclose(dx[3:6], expected, rtol=1e-12, atol=1e-12)
+    # the drag acts at the centre of pressure above the centre of mass: torque = r x F (body frame), no
+    # other torque here (equal rotors, no body rate)
+    fb = rotation_matrix(x[6:10]).T @ drag
+    tau = np.cross([0.0, 0.0, v.drag_center_offset_m], fb)
+    J = np.array(v.inertia_kg_m2)
+    assert np.allclose(dx[10:13], tau / J, rtol=1e-10, atol=1e-12)

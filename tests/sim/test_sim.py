@@ -32,12 +32,6 @@ def test_low_pass_filter_matches_analytic_exponential():
         assert S[K.S_MEAS + 3] == pytest.approx(1.0 - math.exp(-n * ts / tau), rel=1e-12)
 
 
-def test_link_arrival_is_exactly_latency_later():
-    link = LinkChannel(latency_s=0.0123)
-    for t in (0.0, 0.01, 1.23456, 100.0):
-        assert link.send(t) == t + 0.0123
-
-
 def test_command_reaches_flight_controller_at_arrival_tick():
     p = Params()
     veh = VehicleSim(p, rate_gains=p.pid.rate_gains)
@@ -89,6 +83,44 @@ def test_pid_settles_30_deg_roll_step_and_is_deterministic():
     assert np.array_equal(a.log, b.log)
     c = simulate(p, make_controller("pid", p), replace(sc, seed=4))
     assert not np.array_equal(a.log, c.log)  # the seed reaches the noise
+
+
+class ScriptedController:
+    """Open loop: a time-varying rate command that ignores the measurement (so two runs differ only by
+    when the flight controller receives each command)."""
+
+    name = "scripted"
+    voltage_compensation = True
+
+    def __init__(self, params):
+        from sphere_mpc.control.base import ControllerStats
+
+        self.inner_rate_gains = params.pid.rate_gains
+        self.stats = ControllerStats()
+        self.hover = params.vehicle.hover_thrust_n
+
+    def reset(self):
+        pass
+
+    def set_input_delay(self, delay_s):
+        pass
+
+    def update(self, t_s, measurement, reference):
+        return Command(CommandMode.RATES, np.array([0.2 * math.sin(7 * t_s), 0.0, 0.0]), self.hover + t_s)
+
+
+@pytest.mark.parametrize("latency_s, shift", [(0.030, 6), (0.0125, 3)])
+def test_simulated_commands_reach_the_flight_controller_exactly_latency_later(latency_s, shift):
+    """Through simulate: the flight controller's set-point log with latency L equals the undelayed one
+    shifted by L (12.5 ms is not a multiple of the 5 ms log period: the command sent at t is in use from
+    the first log sample at or after t + L, i.e. 15 ms later)."""
+    p = Params()
+    sc = Scenario(kind="hover", duration_s=1.0)
+    a = simulate(p, ScriptedController(p), sc)
+    b = simulate(p, ScriptedController(p), replace(sc, latency_s=latency_s))
+    for col in ("sp0", "sp_thrust_n"):
+        assert np.array_equal(b.column(col)[shift:], a.column(col)[:-shift])
+    assert np.all(b.column("sp_thrust_n")[:shift] == p.vehicle.hover_thrust_n)  # nothing arrived yet
 
 
 def test_latency_delays_the_response_by_the_latency():

@@ -22,7 +22,7 @@ from ..params import Params, PidGains
 from .base import Command, CommandMode, ControllerStats, Measurement
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def pid_law(state, e, y, kp, ki, kd, lim, ilim, dalpha, dmeas):
     """One sample of the discrete per-sample PID; mutates ``state`` = [integral, prev, d_filtered, started].
 
@@ -46,7 +46,7 @@ def pid_law(state, e, y, kp, ki, kd, lim, ilim, dalpha, dmeas):
     return min(max(u, -lim), lim)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def pid3(states, gains, lim, ilim, dalpha, dmeas, e0, e1, e2, y0, y1, y2):
     """:func:`pid_law` on three axes at once (one compiled call per cycle instead of three)."""
     u0 = pid_law(states[0], e0, y0, gains[0, 0], gains[0, 1], gains[0, 2], lim, ilim, dalpha, dmeas)
@@ -146,12 +146,16 @@ class PidController:
         self._gains = np.array([[g.kp, g.ki, g.kd] for g in pid.angle_gains])
         self._law = (pid.rate_limit_rad_s, pid.angle_integral_limit, alpha, pid.derivative_on_measurement)
         self._states = np.zeros((3, 4))
+        self._yaw_raw: float | None = None  # last measured yaw (wrapped)
+        self._yaw_cont = 0.0  # the same yaw, unwrapped: the D term on -yaw must not kick at +-pi
         self.altitude = AltitudeHold(params)
         self.stats = ControllerStats()
         self._last = Command(CommandMode.RATES, np.zeros(3), params.vehicle.hover_thrust_n)
 
     def reset(self) -> None:
         self._states[:] = 0.0
+        self._yaw_raw = None
+        self._yaw_cont = 0.0
         self.altitude.reset()
         self.stats = ControllerStats()
         self._last = Command(CommandMode.RATES, np.zeros(3), self.params.vehicle.hover_thrust_n)
@@ -167,8 +171,10 @@ class PidController:
             return self._last
         e0, e1, e2 = measurement.euler_rad.tolist()
         z_ref, ref_roll, ref_pitch, ref_yaw = reference.tolist()
+        self._yaw_cont = e2 if self._yaw_raw is None else self._yaw_cont + wrap_angle(e2 - self._yaw_raw)
+        self._yaw_raw = e2
         rates = pid3(self._states, self._gains, *self._law, ref_roll - e0, ref_pitch - e1,
-                     wrap_angle(ref_yaw - e2), e0, e1, e2)
+                     wrap_angle(ref_yaw - e2), e0, e1, self._yaw_cont)
         thrust = self.altitude.thrust(z_ref, measurement.z_m, measurement.vz_m_s, e0, e1)
         self._last = Command(CommandMode.RATES, np.array(rates), thrust)
         return self._last

@@ -23,7 +23,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -31,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..atomic import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
 from ..errors import ConfigError, SphereMpcError
 
 #: trial function used by the shipped studies (the real simulator)
@@ -118,29 +118,6 @@ def trial_key(trial: Trial) -> str:
     """SHA-256 of the canonical configuration (seed included), the package version and the code fingerprint."""
     doc = {"trial": trial.config(), "version": __version__, "code": code_fingerprint()}
     return hashlib.sha256(canonical_json(doc).encode()).hexdigest()
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that ``path`` either is absent or holds all of it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 class TrialStore:

@@ -107,7 +107,7 @@ def initial_state(params: Params, z_m: float = 1.0, hover: bool = True) -> np.nd
     return x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def open_circuit_voltage(P, soc):
     """Pack open-circuit voltage at ``soc`` (piecewise linear in the per-cell table)."""
     n = int(P[P_OCV_N])
@@ -122,7 +122,7 @@ def open_circuit_voltage(P, soc):
     return P[P_BAT_CELLS] * P[P_OCV0 + 2 * n - 1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def battery_terminal(P, x):
     """(terminal voltage V, current A) of the battery feeding the rotors in state ``x``.
 
@@ -146,21 +146,21 @@ def battery_terminal(P, x):
     return v, p_el / v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def rotor_speed_from_duty(P, duty, voltage_v):
     """Eq. 12 inverted: steady rotor speed (rad/s) for ESC ``duty`` at battery ``voltage_v``, clamped."""
     w = (duty - P[P_ESC_A0] - P[P_ESC_AV] * voltage_v) / P[P_ESC_AW]
     return min(max(w, P[P_WMIN]), P[P_WMAX])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def duty_from_rotor_speed(P, w_rad_s, voltage_v):
     """Eq. 12: ESC duty (per mille) for rotor speed ``w_rad_s`` at ``voltage_v``, clamped to the ESC range."""
     d = P[P_ESC_A0] + P[P_ESC_AW] * w_rad_s + P[P_ESC_AV] * voltage_v
     return min(max(d, P[P_DUTY_MIN]), P[P_DUTY_MAX])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
     """Write dx/dt of state ``x`` into ``dx``. All arrays float64; see the module docstring."""
     v_bat, i_bat = battery_terminal(P, x)
@@ -170,7 +170,7 @@ def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
     derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx):
     """:func:`derivative` with the rotors' steady speeds ``w_ss`` (from duty and voltage) and the battery
     current given: both held over one integration step."""
@@ -259,7 +259,7 @@ def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx):
         dx[X_VRC] = i_bat / P[P_BAT_C1] - x[X_VRC] / (P[P_BAT_R1] * P[P_BAT_C1]) if P[P_BAT_R1] > 0 else 0.0
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
     """Advance ``x`` in place by one classical RK4 step of ``dt`` seconds; ``work`` is (6, 19) scratch.
 
@@ -293,7 +293,7 @@ def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
         x[X_ROTOR + i] = min(max(x[X_ROTOR + i], P[P_WMIN]), P[P_WMAX])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def quat_to_euler(qw, qx, qy, qz):
     """ZYX Euler angles (roll, pitch, yaw) in rad of the body->world quaternion [w, x, y, z]."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))

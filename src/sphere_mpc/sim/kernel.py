@@ -86,12 +86,12 @@ LOG_COLUMNS = (
 LOG_LEN = len(LOG_COLUMNS)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _battery_voltage(P, x):
     return battery_terminal(P, x)[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def measure_true(P, x, out):
     """The 9 measured channels of the state, noise-free: roll, pitch, yaw, p, q, r, z, vz, voltage."""
     roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
@@ -106,7 +106,7 @@ def measure_true(P, x, out):
     out[8] = _battery_voltage(P, x)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def init_filter(P, x, S):  # noqa: D401
     """Flight controller booted and converged: filtered measurements equal the true state."""
     tmp = np.empty(9)
@@ -115,12 +115,12 @@ def init_filter(P, x, S):  # noqa: D401
         S[S_MEAS + i] = tmp[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def imu_sample(P, F, S, x_now, x_prev, frac, noise_row, raw, tmp, xi):
     """One IMU tick: sample the plant (interpolated at ``frac`` of the current plant step), add noise, filter.
 
@@ -150,7 +150,7 @@ def imu_sample(P, F, S, x_now, x_prev, frac, noise_row, raw, tmp, xi):
             S[S_MEAS + i] += a * (raw[i] - S[S_MEAS + i])
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def inner_loop(P, F, S, tau, f):
     """200 Hz flight controller: rate PID (or torque passthrough) -> mixer -> limits -> ESC duty.
 
@@ -185,7 +185,7 @@ def inner_loop(P, F, S, tau, f):
         S[S_DUTY + i] = duty_from_rotor_speed(P, w, v_used)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
     """Run base ticks k0 <= k < k1. Mutates x, x_prev, S, C, queue (head), events (done flags), log.
 

@@ -138,10 +138,15 @@ class Scenario:
         try:
             if "wind" in data:
                 w = data["wind"]
+                if not isinstance(w, dict):
+                    raise ConfigError(f"scenario wind must be a table, got {w!r}")
                 data["wind"] = Wind(mean_m_s=tuple(w.get("mean_m_s", (0, 0, 0))),
                                     gust_std_m_s=float(w.get("gust_std_m_s", 0.0)),
                                     gust_time_constant_s=float(w.get("gust_time_constant_s", 1.0)))
             if "disturbances" in data:
+                if not isinstance(data["disturbances"], list) or not all(
+                        isinstance(d, dict) for d in data["disturbances"]):
+                    raise ConfigError("scenario disturbances must be an array of tables")
                 data["disturbances"] = tuple(
                     Disturbance(d["kind"], float(d["t_s"]), tuple(d["value"]), float(d.get("duration_s", 0.0)))
                     for d in data["disturbances"])
@@ -154,7 +159,7 @@ class Scenario:
                 elif k in data and not isinstance(data[k], float):
                     raise ConfigError(f"scenario {k} must be a number, got {data[k]!r}")
             return cls(**data)
-        except (TypeError, KeyError, ValueError) as exc:
+        except (TypeError, KeyError, ValueError, AttributeError) as exc:
             if isinstance(exc, ConfigError):
                 raise
             raise ConfigError(f"malformed scenario: {exc}") from None

@@ -4,15 +4,15 @@ the simulated link around :class:`~sphere_mpc.sim.vehicle.VehicleSim`, on intege
 from __future__ import annotations
 
 import csv
+import io
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_write_text
 from ..control.base import Command, CommandMode, Controller
 from ..params import Params
 from . import kernel as K
@@ -106,21 +106,13 @@ class SimResult:
 
     def write_csv(self, path: str | Path) -> Path:
         """Write the time series (log columns plus the reference) atomically."""
-        path = Path(path)
         header = list(K.LOG_COLUMNS) + ["ref_z_m", "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad"]
-        data = np.hstack([self.log, self.reference])
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(header)
-                for row in data:
-                    w.writerow([f"{v:.9g}" for v in row])
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(header)
+        for row in np.hstack([self.log, self.reference]):
+            w.writerow([f"{v:.9g}" for v in row])
+        return atomic_write_text(path, buf.getvalue())
 
 
 def _solve_time_stats(times_s: list[float]) -> dict:
@@ -190,7 +182,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimR
             if arrival is not None:
                 veh.push_command(cmd, arrival)
             veh.advance_ticks(outer_div)
-            if not np.isfinite(veh.x[2]):
+            if not math.isfinite(veh.x[2] + veh.x[10]):  # NaN/inf spreads through the coupled state at once
                 stop = "non-finite state"
                 break
     except KeyboardInterrupt:

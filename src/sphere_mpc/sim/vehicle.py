@@ -27,10 +27,15 @@ class Wind:
     gust_time_constant_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.gust_std_m_s < 0 or not math.isfinite(self.gust_std_m_s):
-            raise ConfigError("wind.gust_std_m_s must be >= 0")
-        if self.gust_time_constant_s <= 0:
-            raise ConfigError("wind.gust_time_constant_s must be > 0")
+        if len(self.mean_m_s) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) for v in self.mean_m_s):
+            raise ConfigError(f"wind.mean_m_s must be three finite numbers (m/s), got {self.mean_m_s!r}")
+        if not (isinstance(self.gust_std_m_s, int | float) and math.isfinite(self.gust_std_m_s)
+                and self.gust_std_m_s >= 0):
+            raise ConfigError(f"wind.gust_std_m_s must be a finite number >= 0, got {self.gust_std_m_s!r}")
+        if not (isinstance(self.gust_time_constant_s, int | float) and math.isfinite(self.gust_time_constant_s)
+                and self.gust_time_constant_s > 0):
+            raise ConfigError(f"wind.gust_time_constant_s must be a finite number > 0, got "
+                              f"{self.gust_time_constant_s!r}")
 
 
 @dataclass(frozen=True)
@@ -48,11 +53,11 @@ class Disturbance:
     def __post_init__(self) -> None:
         if self.kind not in self.KINDS:
             raise ConfigError(f"unknown disturbance kind '{self.kind}' (known: {', '.join(self.KINDS)})")
-        if not (math.isfinite(self.t_s) and self.t_s >= 0):
-            raise ConfigError("disturbance t_s must be >= 0")
-        if self.duration_s < 0:
-            raise ConfigError("disturbance duration_s must be >= 0")
-        if len(self.value) != 3 or not all(math.isfinite(v) for v in self.value):
+        if not (isinstance(self.t_s, int | float) and math.isfinite(self.t_s) and self.t_s >= 0):
+            raise ConfigError(f"disturbance t_s must be a finite number >= 0, got {self.t_s!r}")
+        if not (isinstance(self.duration_s, int | float) and math.isfinite(self.duration_s) and self.duration_s >= 0):
+            raise ConfigError(f"disturbance duration_s must be a finite number >= 0, got {self.duration_s!r}")
+        if len(self.value) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) for v in self.value):
             raise ConfigError("disturbance value must be three finite numbers")
 
     def row(self) -> np.ndarray:
