@@ -177,3 +177,64 @@ def test_corrupted_streams_lose_at_most_the_frames_they_touch(flips, junk, stray
     for k, f in enumerate(frames):
         if k not in touched:
             assert f in got_raw
+
+
+# ---- frames: the project's FLU body / z-up world on our side, MAVLink's FRD body / NED world on the wire ----
+def _decode_all(frames: list[bytes]) -> list:
+    parser, dec = FrameParser(), Decoder()
+    return [dec.decode(f) for f in parser.feed(b"".join(frames))]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6))
+def test_attitude_round_trip_in_the_project_frame(vals):
+    eul, rates = np.array(vals[:3]), np.array(vals[3:])
+    enc, asm = Encoder(1, 1), TelemetryAssembler()
+    msg = _decode_all([enc.attitude(1.0, eul, rates)])[0]
+    # on the wire: roll and p as-is, pitch, yaw, q, r sign-flipped (FRD/NED)
+    np.testing.assert_allclose([msg.roll, msg.pitch, msg.yaw], eul * [1, -1, -1], atol=1e-6)
+    np.testing.assert_allclose([msg.rollspeed, msg.pitchspeed, msg.yawspeed], rates * [1, -1, -1], atol=1e-6)
+    asm.update(msg, now_s=0.0)
+    np.testing.assert_allclose(asm.euler_rad, eul, atol=1e-6)
+    np.testing.assert_allclose(asm.rates_rad_s, rates, atol=1e-6)
+
+
+def test_set_attitude_target_round_trip_in_the_project_frame():
+    enc = Encoder(255, 190)
+    cmd = Command(CommandMode.RATES, np.array([0.3, -0.4, 0.5]), 14.0)
+    msg = _decode_all([enc.set_attitude_target(1.0, cmd, ROTOR_MAX_N)])[0]
+    assert (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate) == pytest.approx((0.3, 0.4, -0.5), abs=1e-6)
+    assert list(msg.q) == [1.0, 0.0, 0.0, 0.0]  # identity in any frame, and ignored (type_mask)
+    assert msg.thrust == pytest.approx(14.0 / 38.0, rel=1e-6)  # a magnitude: no sign change
+    back, why = command_from_message(msg, ROTOR_MAX_N)
+    assert why == ""
+    np.testing.assert_allclose(back.setpoint, cmd.setpoint, atol=1e-6)
+
+
+def test_wire_follows_the_mavlink_frd_ned_convention():
+    from sphere_mpc.model.plant import quat_from_euler, rotation_matrix
+
+    # nose up by 0.2 rad: in the project's frame (y left) that is a negative pitch
+    eul = np.array([0.0, -0.2, 0.0])
+    nose = rotation_matrix(quat_from_euler(*eul)) @ [1.0, 0.0, 0.0]
+    assert nose[2] > 0.1  # the body x axis points up (world z up)
+    # nose turning up at 0.5 rad/s is a negative q about the left axis; a left (counter-clockwise from above) yaw
+    # rate is a positive r about the up axis
+    ours = [Encoder(1, 1).attitude(1.0, eul, np.array([0.0, -0.5, 0.3]))]
+    msg = _reference_decode(b"".join(ours))[0]  # pymavlink's own parser
+    assert msg.pitch == pytest.approx(0.2, abs=1e-6)  # MAVLink: positive pitch = nose up
+    assert msg.pitchspeed == pytest.approx(0.5, abs=1e-6)  # FRD: positive q = nose going up
+    assert msg.yawspeed == pytest.approx(-0.3, abs=1e-6)  # NED/FRD: positive r = clockwise seen from above
+    # heading: nose to world +y (left of the x axis, west if x is north) is yaw +90 deg here, -90 deg in NED
+    msg = _reference_decode(Encoder(1, 1).attitude(1.0, np.array([0.0, 0.0, math.pi / 2]), np.zeros(3)))[0]
+    assert msg.yaw == pytest.approx(-math.pi / 2, abs=1e-6)
+    # right wing down is a positive roll in both frames
+    eul = np.array([0.3, 0.0, 0.0])
+    right_wing = rotation_matrix(quat_from_euler(*eul)) @ [0.0, -1.0, 0.0]
+    assert right_wing[2] < 0
+    assert _reference_decode(Encoder(1, 1).attitude(1.0, eul, np.zeros(3)))[0].roll == pytest.approx(0.3, abs=1e-6)
+    # a vehicle commanded to pitch nose up (FRD q > 0) flies a negative q in the project's frame
+    mav = Encoder(255, 190).mav
+    raw = mav.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], 0.0, 0.5, 0.2, 0.3).pack(mav)
+    c, _ = command_from_message(_reference_decode(raw)[0], ROTOR_MAX_N)
+    np.testing.assert_allclose(c.setpoint, [0.0, -0.5, -0.2], atol=1e-6)

@@ -8,10 +8,11 @@ message                direction   content
 HEARTBEAT              both        ``MAV_TYPE_QUADROTOR`` (vehicle) / ``MAV_TYPE_GCS``; the
                                    vehicle's ``system_status`` is ACTIVE, STANDBY or CRITICAL
                                    (failsafe)
-ATTITUDE               FC -> GS    roll, pitch, yaw (rad, ZYX) and body rates p, q, r (rad/s)
+ATTITUDE               FC -> GS    roll, pitch, yaw (rad, ZYX) and body rates p, q, r (rad/s), in
+                                   MAVLink's frames (FRD body, NED world): see :func:`flu_to_frd`
 LOCAL_POSITION_NED     FC -> GS    ``z = -altitude`` (NED: down), ``vz = -vertical rate``
 SYS_STATUS             FC -> GS    ``voltage_battery`` (mV)
-SET_ATTITUDE_TARGET    GS -> FC    ``type_mask = ATTITUDE_IGNORE`` (128): body rates (rad/s) and
+SET_ATTITUDE_TARGET    GS -> FC    ``type_mask = ATTITUDE_IGNORE`` (128): FRD body rates (rad/s) and
                                    ``thrust = thrust_n / (4 rotor_thrust_max_n)`` in [0, 1]
 TIMESYNC               both        round-trip measurement (``tc1 = 0`` request, echo ``ts1``)
 STATUSTEXT             FC -> GS    events (failsafe entry/exit, rejected commands)
@@ -72,6 +73,22 @@ _SIGNING_EPOCH_UNIX_S = 1420070400
 def signing_timestamp_now() -> int:
     """The current MAVLink 2 signing timestamp (units of 10 us since 1 January 2015 GMT)."""
     return int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+#: The project's frames -> MAVLink's: body x forward, y left, z up (FLU) -> forward-right-down (FRD); world z up
+#: -> NED (world x -> north, y -> west, z up -> down). Both are a half turn about x, so in ZYX Euler angles and
+#: body rates roll and p keep their sign while pitch, yaw, q and r change sign. The map is its own inverse.
+_FLU_FRD_SIGNS = np.array([1.0, -1.0, -1.0])
+
+
+def flu_to_frd(v: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) or (p, q, r) of the project's FLU body / z-up world -> MAVLink FRD body / NED world."""
+    return np.asarray(v, dtype=float) * _FLU_FRD_SIGNS
+
+
+def frd_to_flu(v: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`flu_to_frd` (the same sign flip)."""
+    return np.asarray(v, dtype=float) * _FLU_FRD_SIGNS
 
 
 def _crc16(buf: bytes | bytearray) -> int:
@@ -278,9 +295,11 @@ class Encoder:
                                               system_status))
 
     def attitude(self, t_s: float, euler_rad: np.ndarray, rates_rad_s: np.ndarray) -> bytes:
+        """``euler_rad``/``rates_rad_s`` in the project's FLU body frame; sent in MAVLink's FRD/NED."""
+        e = flu_to_frd(euler_rad)
+        w = flu_to_frd(rates_rad_s)
         return self.encode(self._mav.attitude_encode(
-            _time_ms(t_s), float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]),
-            float(rates_rad_s[0]), float(rates_rad_s[1]), float(rates_rad_s[2])))
+            _time_ms(t_s), float(e[0]), float(e[1]), float(e[2]), float(w[0]), float(w[1]), float(w[2])))
 
     def local_position_ned(self, t_s: float, z_up_m: float, vz_up_m_s: float) -> bytes:
         # NED: z points down, so altitude z_up = -z_ned.
@@ -297,8 +316,8 @@ class Encoder:
                             target_sysid: int = VEHICLE_SYSID, target_compid: int = VEHICLE_COMPID) -> bytes:
         if command.mode != CommandMode.RATES:
             raise ValueError("SET_ATTITUDE_TARGET carries body rates: the command must be in RATES mode")
-        thrust = thrust_to_normalised(command.thrust_n, rotor_thrust_max_n)
-        p, q, r = (float(x) for x in command.setpoint)
+        thrust = thrust_to_normalised(command.thrust_n, rotor_thrust_max_n)  # a magnitude: no frame sign
+        p, q, r = (float(x) for x in flu_to_frd(command.setpoint))  # FLU body rates -> FRD
         return self.encode(self._mav.set_attitude_target_encode(
             _time_ms(t_s), target_sysid, target_compid, RATES_THRUST_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
             p, q, r, thrust))
@@ -360,7 +379,7 @@ def command_from_message(msg: mavlink2.MAVLink_message,
         return None, f"body rate above {MAX_COMMAND_RATE_RAD_S} rad/s"
     if not 0.0 <= msg.thrust <= 1.0:
         return None, "thrust outside [0, 1]"
-    rates = np.array(vals[:3], dtype=float)
+    rates = frd_to_flu(np.array(vals[:3], dtype=float))  # MAVLink FRD body rates -> the project's FLU
     return Command(CommandMode.RATES, rates, thrust_from_normalised(msg.thrust, rotor_thrust_max_n)), ""
 
 
@@ -369,7 +388,10 @@ class TelemetryAssembler:
     """Collects ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS into :class:`Measurement` objects.
 
     A measurement is complete once all three kinds have arrived; ATTITUDE (the fastest) dates it.
-    Time stamps are the vehicle's (``time_boot_ms``); ``received_at_s`` is the local clock.
+    Time stamps are the vehicle's (``time_boot_ms``); ``received_at_s`` is the local clock of the latest
+    ATTITUDE, ``advanced_at_s`` the local clock of the latest ATTITUDE whose time stamp moved forward (a
+    repeated or older frame does not make the measurement fresher). Angles and rates arrive in MAVLink's
+    FRD/NED frames and are stored in the project's FLU frame.
     """
 
     euler_rad: np.ndarray | None = None
@@ -379,15 +401,21 @@ class TelemetryAssembler:
     voltage_v: float | None = None
     vehicle_t_s: float = 0.0
     received_at_s: float = -math.inf
+    advanced_at_s: float = -math.inf
     attitude_count: int = 0
 
     def update(self, msg: mavlink2.MAVLink_message, now_s: float) -> bool:
         """Take a message; return True when it refreshed the attitude (a new measurement)."""
         kind = msg.get_type()
         if kind == "ATTITUDE":
-            self.euler_rad = np.array([msg.roll, msg.pitch, msg.yaw], dtype=float)
-            self.rates_rad_s = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-            self.vehicle_t_s = msg.time_boot_ms / 1000.0
+            t_v = msg.time_boot_ms / 1000.0
+            if self.attitude_count and 0.0 < self.vehicle_t_s - t_v <= 1.0:
+                return False  # older than what we have (reordered): keep the newer frame (> 1 s back: a reboot)
+            if not self.attitude_count or t_v > self.vehicle_t_s:
+                self.advanced_at_s = now_s
+            self.euler_rad = frd_to_flu(np.array([msg.roll, msg.pitch, msg.yaw], dtype=float))
+            self.rates_rad_s = frd_to_flu(np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float))
+            self.vehicle_t_s = t_v
             self.received_at_s = now_s
             self.attitude_count += 1
             return True
