@@ -150,3 +150,27 @@ def test_closed_serial_port_ends_the_flight_cleanly(pty_cable, tmp_path):
     finally:
         sitl.stop()
         client.close()
+
+
+def _unwritable_folders(tmp_path: Path) -> list[Path]:
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("a file where the log folder should be")
+    out = [blocker, blocker / "logs"]
+    if os.geteuid() != 0:  # root writes through permission bits
+        ro = tmp_path / "read-only"
+        ro.mkdir(mode=0o555)
+        out.append(ro)
+    return out
+
+
+def test_unwritable_log_folder_is_one_line_exit_2(capsys, tmp_path):
+    for folder in _unwritable_folders(tmp_path):
+        port = free_udp_port()
+        assert main(["sitl", "--udp", f"127.0.0.1:{port}", "--duration-s", "0.1", "--log", str(folder)]) == 2
+        line = _one_error_line(capsys)
+        assert "cannot write" in line and str(folder) in line, line
+        assert main(["fly", "--connect", f"udp:127.0.0.1:{port}", "--log", str(folder)]) == 2
+        line = _one_error_line(capsys)
+        assert "cannot write" in line and str(folder) in line, line
+    # the UDP ports were released: a sitl can bind the same port at once
+    assert main(["sitl", "--udp", f"127.0.0.1:{port}", "--duration-s", "0.05"]) == 0

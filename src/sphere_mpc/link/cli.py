@@ -188,7 +188,11 @@ def build_fly(args: argparse.Namespace):
         transport = SerialTransport(device, baud)
     cfg = FlyConfig(params=params, scenario=scenario, key=key, log_dir=Path(args.log) if args.log else None,
                     connect_timeout_s=args.connect_timeout_s)
-    return GroundStation(cfg, transport, controller), warning
+    try:
+        return GroundStation(cfg, transport, controller), warning
+    except BaseException:
+        transport.close()
+        raise
 
 
 def run_fly(args: argparse.Namespace) -> int:

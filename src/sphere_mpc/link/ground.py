@@ -34,7 +34,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..control.base import Command, CommandMode, Controller, Measurement
-from ..errors import LinkError
+from ..errors import ConfigError, LinkError
 from ..params import Params
 from .security import SignatureVerifier, Verdict
 from .sitl import CsvLog
@@ -125,7 +125,11 @@ class GroundStation:
                 "yaw_rad", "p_rad_s", "q_rad_s", "r_rad_s", "z_m", "vz_m_s", "voltage_v", "telemetry_age_ms",
                 "estimate", "cmd_p_rad_s", "cmd_q_rad_s", "cmd_r_rad_s", "cmd_thrust_n", "lateness_ms",
                 "solve_time_us", "rtt_ms"])
-            self._ev_log = CsvLog(d / "fly-events.csv", ["t_s", "event", "detail"])
+            try:
+                self._ev_log = CsvLog(d / "fly-events.csv", ["t_s", "event", "detail"])
+            except ConfigError:
+                self.close_logs()
+                raise
 
     def stop(self) -> None:
         self._stop = True

@@ -33,6 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..control.base import Command, CommandMode, Measurement
+from ..errors import ConfigError
 from ..params import Params, PidGains
 from .security import SignatureVerifier, Verdict
 from .transport import Impairment
@@ -119,8 +120,12 @@ class CsvLog:
     """A line-buffered CSV file: every row reaches the OS when written (a killed process loses nothing)."""
 
     def __init__(self, path: Path, header: list[str]) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(path, "w", newline="", buffering=1, encoding="utf-8")  # noqa: SIM115
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(path, "w", newline="", buffering=1, encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            why = exc.strerror or type(exc).__name__
+            raise ConfigError(f"--log: cannot write to the folder '{path.parent}': {why}") from None
         self._w = csv.writer(self._fh)
         self._w.writerow(header)
 
@@ -181,7 +186,11 @@ class SitlFlightController:
                 "vz_m_s", "voltage_v", "true_roll_rad", "true_pitch_rad", "true_yaw_rad", "cmd_p_rad_s",
                 "cmd_q_rad_s", "cmd_r_rad_s", "cmd_thrust_n", "loop_lag_ms", "commands_accepted",
                 "commands_rejected"])
-            self._ev_log = CsvLog(d / "sitl-events.csv", ["t_s", "event", "detail"])
+            try:
+                self._ev_log = CsvLog(d / "sitl-events.csv", ["t_s", "event", "detail"])
+            except ConfigError:
+                self.close_logs()
+                raise
 
     # ---- time ------------------------------------------------------------------------------------------
     def now_s(self) -> float:
