@@ -174,3 +174,14 @@ def test_unwritable_log_folder_is_one_line_exit_2(capsys, tmp_path):
         assert "cannot write" in line and str(folder) in line, line
     # the UDP ports were released: a sitl can bind the same port at once
     assert main(["sitl", "--udp", f"127.0.0.1:{port}", "--duration-s", "0.05"]) == 0
+
+
+def test_second_sitl_on_a_serial_port_in_use_exits_2(pty_cable, capsys):
+    first = SerialTransport(pty_cable.a, 460800)  # e.g. a first sitl holding the port
+    try:
+        assert main(["sitl", "--serial", pty_cable.a, "--duration-s", "0.1"]) == 2
+        assert "already in use" in _one_error_line(capsys)
+        assert main(["fly", "--connect", f"serial:{pty_cable.a}:460800"]) == 2
+        assert "already in use" in _one_error_line(capsys)
+    finally:
+        first.close()

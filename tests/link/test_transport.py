@@ -126,3 +126,13 @@ def test_impairment_delays_in_order_and_loses_reproducibly():
         Impairment(-1.0)
     with pytest.raises(ConfigError):
         Impairment(0.0, 1.5)
+
+
+def test_serial_port_in_use_is_a_link_error(pty_cable):
+    first = SerialTransport(pty_cable.a, 460800)
+    try:
+        with pytest.raises(LinkError, match="already in use"):
+            SerialTransport(pty_cable.a, 460800)
+    finally:
+        first.close()
+    SerialTransport(pty_cable.a, 460800).close()  # free again once closed

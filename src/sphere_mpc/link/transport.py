@@ -122,7 +122,8 @@ class UdpTransport:
 
 
 class SerialTransport:
-    """A serial port through pyserial (raw, 8N1, non-blocking)."""
+    """A serial port through pyserial (raw, 8N1, non-blocking), opened exclusively (a port in use is a
+    :class:`LinkError`)."""
 
     def __init__(self, device: str, baud: int) -> None:
         import serial  # pyserial
@@ -132,9 +133,14 @@ class SerialTransport:
         self.baud = baud
         self._serial_mod = serial
         try:
-            self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0.01)
+            # exclusive: an advisory lock (flock) on the device, so a second sitl/fly on the same port (or
+            # any program that locks too) fails here instead of silently sharing the bytes
+            self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0.01, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            text = str(exc)
+            if "exclusively lock" in text or getattr(exc, "errno", None) in (errno.EBUSY, errno.EWOULDBLOCK):
+                raise LinkError(f"serial device '{device}' is already in use by another program") from None
+            msg = text.splitlines()[0] if text else type(exc).__name__
             raise LinkError(f"cannot open serial device '{device}': {msg}") from None
         self.device = device
         self.send_errors = 0
