@@ -185,3 +185,29 @@ def test_second_sitl_on_a_serial_port_in_use_exits_2(pty_cable, capsys):
         assert "already in use" in _one_error_line(capsys)
     finally:
         first.close()
+
+
+def _run_cli(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sphere_mpc.link", *argv], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_physics_warning_is_the_cli_one_line_form():
+    port = free_udp_port()
+    r = _run_cli("sitl", "--udp", f"127.0.0.1:{port}", "--params", "paper-table2", "--duration-s", "0.05")
+    assert r.returncode == 0, r.stderr
+    err = r.stderr.strip().splitlines()
+    warn = [ln for ln in err if "inertia" in ln]
+    assert len(warn) == 1 and warn[0].startswith("warning: "), err
+    assert not any("PhysicsWarning" in ln or "load_params" in ln for ln in err), err
+    r = _run_cli("fly", "--connect", f"udp:127.0.0.1:{port}", "--params", "paper-table2", "--connect-timeout-s",
+                 "0.2")
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(err) == 2, err  # the warning line, then the connect error line
+    assert err[0].startswith("warning: ") and "inertia" in err[0], err
+
+
+@pytest.mark.parametrize("duration", ["-1", "0"])
+def test_sitl_refuses_a_non_positive_duration(capsys, duration):
+    assert main(["sitl", "--udp", f"127.0.0.1:{free_udp_port()}", "--duration-s", duration]) == 2
+    assert "--duration-s" in _one_error_line(capsys)
