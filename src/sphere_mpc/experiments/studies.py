@@ -937,6 +937,14 @@ def _clearly_less(a: float, b: float) -> bool:
     return a < b * (1.0 - MATERIAL_FRACTION)
 
 
+def _smaller_or_faster(peak_a: float, peak_b: float, rec_a: float, rec_b: float) -> bool | None:
+    """A deviates less than B: a clearly smaller peak, or no larger peak and a clearly faster recovery."""
+    if not all(map(math.isfinite, (peak_a, peak_b))):
+        return None
+    faster = math.isfinite(rec_a) and (not math.isfinite(rec_b) or _clearly_less(rec_a, rec_b))
+    return _clearly_less(peak_a, peak_b) or (peak_a <= peak_b and faster)
+
+
 def _verdict(ok: bool | None) -> str:
     return "not tested" if ok is None else ("holds" if ok else "does not hold")
 
@@ -1075,15 +1083,12 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
                     set_name,
                     f"peak {_fmt(a)}° vs {_fmt(b)}°; recovery {_fmt(m['recovery_time_s'])} s vs "
                     f"{_fmt(p['recovery_time_s'])} s",
-                    _clearly_less(a, b) if all(map(math.isfinite, (a, b))) else None,
+                    _smaller_or_faster(a, b, m["recovery_time_s"], p["recovery_time_s"]),
                 )
             if m and off:
                 a, b = m["peak_deviation_deg"], off["peak_deviation_deg"]
                 ra, rb = m["recovery_time_s"], off["recovery_time_s"]
-                ok = None
-                if all(map(math.isfinite, (a, b))):
-                    ok = _clearly_less(a, b) or (a <= b and math.isfinite(ra)
-                                                 and (not math.isfinite(rb) or _clearly_less(ra, rb)))
+                ok = _smaller_or_faster(a, b, ra, rb)
                 add(
                     "The disturbance-suppression mechanism reduces the deviation",
                     "IV.B, Fig. 7",
