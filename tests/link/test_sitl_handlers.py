@@ -201,3 +201,68 @@ def test_collision_injection_applied_once_per_id_and_needs_signature_with_key():
     p0 = sitl.sim.true_state()[10]
     sitl.sim.advance_to(sitl.sim.t_s + 0.002)
     assert sitl.sim.true_state()[10] - p0 == pytest.approx(2.0, abs=0.3)  # body rate p jumped by 2 rad/s
+
+
+def _param_replies(sitl):
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    mav = mavlink2.MAVLink(None)
+    out = []
+    for d, p in sitl.tx.pop_due(1e9):
+        if p == GCS:
+            out += [m for m in (mav.parse_buffer(d) or []) if m.get_type() in ("PARAM_VALUE", "STATUSTEXT")]
+    return out
+
+
+@pytest.mark.parametrize("name, value", [("RATE_RLL_P", 36.0), ("RATE_PIT_I", 0.2), ("RATE_YAW_D", 41.0),
+                                         ("RATE_RLL_D", -0.1), ("RATE_RLL_P", float("inf")),
+                                         ("VCOMP_ENABLE", 0.5), ("NO_SUCH_PARAM", 1.0)])
+def test_param_set_out_of_range_is_refused_and_reported(name, value):
+    sitl = _sitl()
+    before = list(sitl.rate_gains), sitl.voltage_compensation
+    sitl.transport.inject(Encoder(255, 190).param_set(name, value), GCS)
+    _pump(sitl)
+    assert (list(sitl.rate_gains), sitl.voltage_compensation) == before
+    assert sitl.stats.params_rejected == 1 and sitl.stats.params_set == 0
+    assert sitl.report()["params_rejected"] == 1
+    replies = _param_replies(sitl)
+    texts = [m.text for m in replies if m.get_type() == "STATUSTEXT"]
+    assert texts and texts[0].startswith("REJECTED") and name in texts[0]
+    if name != "NO_SUCH_PARAM":  # the echo carries the value still in force
+        echo = [m for m in replies if m.get_type() == "PARAM_VALUE"]
+        assert echo and echo[0].param_value == pytest.approx(sitl.param_value(name), rel=1e-6)
+
+
+def test_param_set_at_the_documented_bounds_is_accepted():
+    from sphere_mpc.link.wire import MAX_RATE_GAINS
+
+    sitl = _sitl()
+    enc = Encoder(255, 190)
+    for name, v in zip(RATE_GAIN_PARAM_IDS[:3], MAX_RATE_GAINS, strict=True):
+        sitl.transport.inject(enc.param_set(name, v), GCS)
+    sitl.transport.inject(enc.param_set("RATE_PIT_P", 0.0), GCS)
+    _pump(sitl)
+    assert sitl.stats.params_set == 4 and sitl.stats.params_rejected == 0
+    assert (sitl.rate_gains[0].kp, sitl.rate_gains[0].ki, sitl.rate_gains[0].kd) == pytest.approx(MAX_RATE_GAINS)
+
+
+def test_param_set_refused_while_active_and_accepted_in_failsafe():
+    sitl = _sitl()
+    enc = Encoder(255, 190)
+    sitl.transport.inject(_cmd(enc, 0.1), GCS)
+    _pump(sitl, 1.0)
+    assert sitl.mode == "active"
+    kp0 = sitl.rate_gains[0].kp
+    sitl.transport.inject(enc.param_set("RATE_RLL_P", 2.5), GCS)
+    sitl.transport.inject(enc.param_set("VCOMP_ENABLE", 0.0), GCS)
+    sitl.transport.inject(enc.param_set("RATE_PIT_P", sitl.rate_gains[1].kp), GCS)  # unchanged: just echoed
+    _pump(sitl, 1.1)
+    assert sitl.rate_gains[0].kp == kp0 and sitl.voltage_compensation
+    assert sitl.stats.params_rejected == 2 and sitl.stats.params_set == 1
+    texts = [m.text for m in _param_replies(sitl) if m.get_type() == "STATUSTEXT"]
+    assert any("ACTIVE" in t and "RATE_RLL_P" in t for t in texts)
+    sitl._check_failsafe(2.0)
+    assert sitl.mode == "failsafe"
+    sitl.transport.inject(enc.param_set("RATE_RLL_P", 2.5), GCS)
+    _pump(sitl, 2.1)
+    assert sitl.rate_gains[0].kp == pytest.approx(2.5)

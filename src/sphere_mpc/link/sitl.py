@@ -39,6 +39,7 @@ from .security import SignatureVerifier, Verdict
 from .transport import Impairment
 from .wire import (
     INJECT_COLLISION_CMD,
+    MAX_RATE_GAINS,
     RATE_GAIN_PARAM_IDS,
     VEHICLE_COMPID,
     VEHICLE_SYSID,
@@ -89,6 +90,7 @@ class SitlStats:
     commands_rejected_wrong_target: int = 0
     messages_rejected: int = 0  # every frame refused by the signature check, commands included
     params_set: int = 0
+    params_rejected: int = 0  # PARAM_SET refused: unknown, out of range, or while ACTIVE
     injections: int = 0  # SITL-only collisions injected on the ground station's request
     timesync_replies: int = 0
     failsafe_entries: int = 0
@@ -176,6 +178,7 @@ class SitlFlightController:
         self._stop = False
         self._t0: float | None = None
         self._last_reject_notice_s = -math.inf
+        self._last_param_notice_s = -math.inf
         self._injections: set[int] = set()
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
@@ -418,30 +421,58 @@ class SitlFlightController:
         self._send(now, self.encoder.command_ack(msg.command, mavlink2.MAV_RESULT_ACCEPTED), peer)
 
     def _on_param_set(self, msg, peer: Any, now: float) -> None:
+        """Set a rate-loop gain or the voltage compensation; answered with PARAM_VALUE (the value now in force).
+
+        Refused (STATUSTEXT ``REJECTED``, counted in ``params_rejected``, PARAM_VALUE echoing the unchanged
+        value so the sender sees the refusal): unknown names, non-finite values, gains outside
+        ``[0, MAX_RATE_GAINS]``, VCOMP_ENABLE other than 0 or 1, and any change while ACTIVE (flying the ground
+        station's commands: gains are set before a flight, in STANDBY or failsafe). Re-sending the value
+        already in force is always answered."""
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
         value = float(msg.param_value)
-        if not math.isfinite(value) or value < 0.0:
-            self.event(now, "REJECTED", f"PARAM_SET {name}={value}")
-            return
+        count = len(RATE_GAIN_PARAM_IDS) + 1
         if name in RATE_GAIN_PARAM_IDS:
-            i = RATE_GAIN_PARAM_IDS.index(name)
-            axis, k = divmod(i, 3)
+            index = RATE_GAIN_PARAM_IDS.index(name)
+            hi = MAX_RATE_GAINS[index % 3]
+            if not math.isfinite(value):
+                bad = "non-finite"
+            elif value < 0.0:
+                bad = "< 0"
+            elif value > hi * (1.0 + 1e-6):  # the bound as a REAL32 is accepted
+                bad = f"> max {hi:g}"
+            else:
+                bad = None
+        elif name == VOLTAGE_COMP_PARAM_ID:
+            index = len(RATE_GAIN_PARAM_IDS)
+            bad = None if value in (0.0, 1.0) else "not 0 or 1"
+        else:
+            self.stats.params_rejected += 1
+            self.event(now, "REJECTED", f"unknown parameter {name}")
+            return
+        current = self.param_value(name)
+        unchanged = math.isclose(value, current, rel_tol=1e-6, abs_tol=1e-12)  # REAL32 on the wire
+        if bad is None and not unchanged and self.mode == "active":
+            bad = "while ACTIVE"  # flying the ground station's commands
+        if bad is not None:
+            self.stats.params_rejected += 1
+            notify = now - self._last_param_notice_s > 1.0  # a retrying sender: one STATUSTEXT a second
+            if notify:
+                self._last_param_notice_s = now
+            self.event(now, "REJECTED", f"{name}={value:.3g} {bad}", notify=notify)  # fits a STATUSTEXT
+            self._send(now, self.encoder.param_value(name, current, index, count), peer)
+            return
+        if name == VOLTAGE_COMP_PARAM_ID:
+            self.voltage_compensation = value == 1.0
+            self.sim.set_voltage_compensation(self.voltage_compensation)
+        else:
+            axis, k = divmod(index, 3)
             g = self.rate_gains[axis]
             vals = [g.kp, g.ki, g.kd]
             vals[k] = value
             self.rate_gains[axis] = PidGains(*vals)
             self.sim.set_rate_gains(tuple(self.rate_gains))
-            index = i
-        elif name == VOLTAGE_COMP_PARAM_ID:
-            self.voltage_compensation = value >= 0.5
-            self.sim.set_voltage_compensation(self.voltage_compensation)
-            index = len(RATE_GAIN_PARAM_IDS)
-        else:
-            self.event(now, "REJECTED", f"unknown parameter {name}")
-            return
         self.stats.params_set += 1
-        self._send(now, self.encoder.param_value(name, self.param_value(name), index,
-                                                 len(RATE_GAIN_PARAM_IDS) + 1), peer)
+        self._send(now, self.encoder.param_value(name, self.param_value(name), index, count), peer)
 
     def param_value(self, name: str) -> float:
         if name == VOLTAGE_COMP_PARAM_ID:
@@ -530,6 +561,7 @@ class SitlFlightController:
             "failsafe_entries": s.failsafe_entries,
             "failsafe_exits": s.failsafe_exits,
             "params_set": s.params_set,
+            "params_rejected": s.params_rejected,
             "injections": s.injections,
             "timesync_replies": s.timesync_replies,
             "msgs_received": s.msgs_received,

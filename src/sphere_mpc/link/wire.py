@@ -63,6 +63,10 @@ MAX_COMMAND_RATE_RAD_S = 20.0
 #: Rate-loop gains the ground station sets with PARAM_SET (roll, pitch, yaw) x (P, I, D), per-sample gains.
 RATE_GAIN_PARAM_IDS = tuple(f"RATE_{ax}_{k}" for ax in ("RLL", "PIT", "YAW") for k in ("P", "I", "D"))
 VOLTAGE_COMP_PARAM_ID = "VCOMP_ENABLE"
+#: Largest rate-loop gain (P, I, D, in the per-sample units the parameters use) the vehicle accepts: ten times the
+#: largest Table III value of that term over the three axes and both controllers' rate loops (PID and
+#: MPC-PID; Table III prints gains x 1000): P 3.5 -> 35, I 0.010 -> 0.1, D 4.0 -> 40. Gains are >= 0.
+MAX_RATE_GAINS = (35.0, 0.1, 40.0)
 #: SITL-only: COMMAND_LONG with this command injects a collision (body-rate jump) into the simulated plant.
 INJECT_COLLISION_CMD = mavlink2.MAV_CMD_USER_1
 
