@@ -249,8 +249,12 @@ def _machine() -> dict:
         versions["daqp"] = version("daqp")
     except Exception:  # noqa: BLE001
         versions["daqp"] = None
+    try:  # other processes on this machine inflate every time measured here: report how busy it was
+        load = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        load = None
     return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
-            "cpu_count": os.cpu_count(), "versions": versions}
+            "cpu_count": os.cpu_count(), "load_average_1_5_15min": load, "versions": versions}
 
 
 def _us(a: np.ndarray) -> tuple[float, float]:
@@ -259,6 +263,10 @@ def _us(a: np.ndarray) -> tuple[float, float]:
 
 def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     """Run the benchmark; returns the JSON-able result dict (see the module docstring)."""
+    try:
+        load0 = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        load0 = None
     limit_blas_threads(1)
     params = load_params() if params is None else params
     n_per_run = 60 if quick else 150
@@ -311,6 +319,7 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["sim_duration_s"] = sim_s
     out["quick"] = quick
     out["machine"] = _machine()
+    out["machine"]["load_average_at_start"] = load0  # before this run added its own process
     return out
 
 
@@ -338,7 +347,7 @@ def main(args) -> int:
                                   f"x{res['speedup_vs_cvxpy_daqp_every_cycle']:.0f})"),
             ("cycles with active rotor limits", f"{100 * res['qp_constrained_fraction']:.0f} %"),
             ("simulation RTF, PID / MPC-PID", f"{res['sim_pid_rtf']:.0f}x / {res['sim_mpc_pid_rtf']:.0f}x"),
-            ("machine", res["machine"]["cpu"])]
+            ("machine", f"{res['machine']['cpu']}, load average {res['machine']['load_average_at_start']}")]
     width = max(len(r[0]) for r in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}", file=sys.stdout)
