@@ -121,13 +121,79 @@ def jacobians(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> t
 _PADE13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
                     129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
                     40840800.0, 960960.0, 16380.0, 182.0, 1.0])
+#: [m/m] Pade coefficients b_0..b_m (rows, zero-padded) and the 1-norm bounds theta_m up to which each
+#: degree has a backward error below the unit roundoff (Higham 2005, Table 2.3): m = 3, 5, 7, 9.
+_PADE_LOW = np.zeros((4, 10))
+_PADE_LOW[0, :4] = [120.0, 60.0, 12.0, 1.0]
+_PADE_LOW[1, :6] = [30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0]
+_PADE_LOW[2, :8] = [17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0]
+_PADE_LOW[3, :10] = [17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0,
+                     3960.0, 90.0, 1.0]
+_THETA_LOW = np.array([1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1, 2.097847961257068e0])
+
+
+@numba.njit(cache=True)
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Small dense product (loops: BLAS call overhead dominates at 13 x 13)."""
+    n, k = a.shape
+    m = b.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            aip = a[i, p]
+            if aip != 0.0:
+                for j in range(m):
+                    out[i, j] += aip * b[p, j]
+    return out
+
+
+@numba.njit(cache=True)
+def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` by Gaussian elimination with partial pivoting (LAPACK's call overhead dominates at 13 x 13)."""
+    n = a.shape[0]
+    m = b.shape[1]
+    lu = a.copy()
+    x = b.copy()
+    for k in range(n):
+        piv = k
+        big = abs(lu[k, k])
+        for i in range(k + 1, n):
+            if abs(lu[i, k]) > big:
+                big = abs(lu[i, k])
+                piv = i
+        if piv != k:
+            for j in range(n):
+                t = lu[k, j]
+                lu[k, j] = lu[piv, j]
+                lu[piv, j] = t
+            for j in range(m):
+                t = x[k, j]
+                x[k, j] = x[piv, j]
+                x[piv, j] = t
+        inv = 1.0 / lu[k, k]
+        for i in range(k + 1, n):
+            f = lu[i, k] * inv
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    lu[i, j] -= f * lu[k, j]
+                for j in range(m):
+                    x[i, j] -= f * x[k, j]
+    for k in range(n - 1, -1, -1):
+        inv = 1.0 / lu[k, k]
+        for j in range(m):
+            t = x[k, j]
+            for i in range(k + 1, n):
+                t -= lu[k, i] * x[i, j]
+            x[k, j] = t * inv
+    return x
 
 
 @numba.njit(cache=True)
 def _nb_expm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``e^A`` by scaling and squaring with the [13/13] Pade approximant (Higham 2005, the algorithm behind
-    ``scipy.linalg.expm`` at its highest degree: backward error below the unit roundoff); ``b`` the Pade
-    coefficients. Compiled: for the 13 x 13 augmented ZOH matrices scipy's per-call overhead dominates."""
+    """``e^A`` by Higham's (2005) scaling and squaring with [m/m] Pade approximants, the algorithm behind
+    ``scipy.linalg.expm``: the lowest degree m in 3, 5, 7, 9 whose bound covers ``|A|_1``, else m = 13 after
+    scaling by 2^-s (backward error below the unit roundoff in every case); ``b`` the m = 13 coefficients.
+    Compiled: for the 13 x 13 augmented ZOH matrices scipy's per-call overhead dominates."""
     n = a.shape[0]
     norm1 = 0.0
     for j in range(n):
@@ -135,20 +201,41 @@ def _nb_expm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         for i in range(n):
             c += abs(a[i, j])
         norm1 = max(norm1, c)
+    ident = np.eye(n)
+    for d in range(4):
+        if norm1 <= _THETA_LOW[d]:
+            m = 3 + 2 * d
+            c = _PADE_LOW[d]
+            a2 = _mm(a, a)
+            pw = ident.copy()  # A^(2i)
+            uu = c[1] * ident
+            v = c[0] * ident
+            for i in range(1, m // 2 + 1):
+                pw = _mm(pw, a2)
+                uu += c[2 * i + 1] * pw
+                v += c[2 * i] * pw
+            u = _mm(a, uu)
+            return _solve_small(v - u, v + u)
     s = 0
     if norm1 > 5.371920351148152:
         s = int(math.ceil(math.log2(norm1 / 5.371920351148152)))
     sa = a * (0.5 ** s)
-    ident = np.eye(n)
-    a2 = sa @ sa
-    a4 = a2 @ a2
-    a6 = a4 @ a2
-    u = sa @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
-    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
-    r = np.ascontiguousarray(np.linalg.solve(v - u, v + u))
+    a2 = _mm(sa, sa)
+    a4 = _mm(a2, a2)
+    a6 = _mm(a4, a2)
+    u = _mm(sa, _mm(a6, b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
+    v = _mm(a6, b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident
+    r = _solve_small(v - u, v + u)
     for _ in range(s):
-        r = r @ r
+        r = _mm(r, r)
     return r
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """``e^A``: compiled Pade scaling and squaring for finite input, ``scipy.linalg.expm`` otherwise."""
+    if np.isfinite(a).all():
+        return _nb_expm(a, _PADE13)
+    return expm(a)
 
 
 @numba.njit(cache=True)
@@ -206,13 +293,6 @@ def _nb_linearize(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx:
             aug[i, n + j] = b_c[i, j] * dt_s
         aug[i, n + m] = f0[i] * dt_s
     return _nb_expm(aug, pade)
-
-
-def _expm(a: np.ndarray) -> np.ndarray:
-    """``e^A``: compiled [13/13] Pade for finite input, ``scipy.linalg.expm`` otherwise."""
-    if np.isfinite(a).all():
-        return _nb_expm(a, _PADE13)
-    return expm(a)
 
 
 def zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float, w_c: np.ndarray | None = None
