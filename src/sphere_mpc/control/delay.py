@@ -64,6 +64,7 @@ class SegmentPropagator:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._stacked: dict[tuple[int, ...], np.ndarray] = {}
         self._pieces: dict[tuple[int, ...], np.ndarray] = {}
+        self._packed: dict[int, np.ndarray] = {}  # [A | B | c] per piece length (ns)
 
     def discrete(self, h_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A_h, B_h, c_h)`` of the exact ZOH over ``h_s`` seconds."""
@@ -74,6 +75,7 @@ class SegmentPropagator:
             if len(self._cache) > 64:
                 self._cache.clear()
                 self._pieces.clear()
+                self._packed.clear()
             self._cache[key] = d
         return d
 
@@ -84,19 +86,27 @@ class SegmentPropagator:
         """
         self._cache[int(round(h_s * 1e9))] = discrete
         self._pieces.clear()
+        self._packed.clear()
         self._stacked.clear()
 
     def pieces(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
         """``[A_p | B_p | c_p]`` of each piece, shape (k, n, n + m + 1), for these lengths (ns); cached."""
         arr = self._pieces.get(lengths_ns)
         if arr is None:
-            n, m = self.b_c.shape
-            arr = np.empty((len(lengths_ns), n, n + m + 1))
-            for p, h_ns in enumerate(lengths_ns):
-                a, b, c = self.discrete(h_ns * 1e-9)
-                arr[p, :, :n] = a
-                arr[p, :, n:n + m] = b
-                arr[p, :, n + m] = c
+            packed = self._packed
+            one = []
+            for h_ns in lengths_ns:
+                pk = packed.get(h_ns)
+                if pk is None:
+                    n, m = self.b_c.shape
+                    a, b, c = self.discrete(h_ns * 1e-9)
+                    pk = np.empty((n, n + m + 1))
+                    pk[:, :n] = a
+                    pk[:, n:n + m] = b
+                    pk[:, n + m] = c
+                    packed[h_ns] = pk
+                one.append(pk)
+            arr = one[0][None] if len(one) == 1 else np.stack(one)
             if len(self._pieces) > 256:
                 self._pieces.clear()
             self._pieces[lengths_ns] = arr

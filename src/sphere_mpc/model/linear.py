@@ -369,6 +369,19 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
                          A_c=a_c, B_c=b_c, f_lin=f0)
 
 
+@numba.njit(cache=True)
+def _nb_compose(a: np.ndarray, b: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A^n, sum_{i<n} A^i B, sum_{i<n} A^i c)`` by ``X <- A X + Y`` (n - 1 times)."""
+    a_n = a.copy()
+    b_n = b.copy()
+    c_n = c.copy()
+    for _ in range(n - 1):
+        b_n = _mm(a, b_n) + b
+        c_n = _mm(a, c_n.reshape(-1, 1)).reshape(-1) + c
+        a_n = _mm(a, a_n)
+    return a_n, b_n, c_n
+
+
 def compose(model: DiscreteModel, n: int) -> DiscreteModel:
     """The same ZOH model over ``n`` consecutive steps with a constant input: exact, no ``expm``.
 
@@ -377,11 +390,7 @@ def compose(model: DiscreteModel, n: int) -> DiscreteModel:
     """
     if not isinstance(n, int) or n < 1:
         raise ConfigError(f"compose: n must be an integer >= 1, got {n!r}")
-    a_n, b_n, c_n = model.A, model.B, model.c
-    for _ in range(n - 1):
-        b_n = model.A.dot(b_n) + model.B
-        c_n = model.A.dot(c_n) + model.c
-        a_n = model.A.dot(a_n)
+    a_n, b_n, c_n = _nb_compose(model.A, model.B, model.c, n)
     return DiscreteModel(A=a_n, B=b_n, C=model.C, c=c_n, dt_s=model.dt_s * n, x_lin=model.x_lin,
                          u_lin=model.u_lin, A_c=model.A_c, B_c=model.B_c, f_lin=model.f_lin)
 
