@@ -223,3 +223,44 @@ def test_disturbance_scenario_injects_a_collision_the_controller_rejects():
     finally:
         stop_sitl(sitl, th)
         client.close()
+
+
+class _CycleStampedGroundStation(GroundStation):
+    """The old behaviour, for comparison: the measurement dated at the cycle (its age ignored)."""
+
+    def measurement_time_local(self) -> float:
+        return self.clock()
+
+
+def _true_overshoot_deg(log_dir, angle_deg: float) -> float:
+    import csv
+
+    with open(log_dir / "sitl-timeseries.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["mode"] == "active"]
+    return max(math.degrees(float(r["true_roll_rad"])) for r in rows) - angle_deg
+
+
+@pytest.mark.slow
+def test_measurement_age_compensation_cuts_overshoot_with_20ms_each_way(tmp_path):
+    """sitl latency 20 ms each way (RTT 40 ms): MPC-PID 30 deg step over UDP. With the measurement dated at
+    its vehicle time the predictor covers the whole loop delay (simulate --latency-ms 40: ~0 deg overshoot);
+    dated at the cycle it covered only the uplink half (~1.6 deg overshoot)."""
+    out = {}
+    for name, cls in (("cycle-stamped", _CycleStampedGroundStation), ("vehicle-stamped", GroundStation)):
+        server = UdpTransport(("127.0.0.1", 0))
+        sitl, th = start_sitl(SitlConfig(PARAMS, latency_s=0.02, log_dir=tmp_path / name), server)
+        client = UdpTransport(remote=server.local_address)
+        try:
+            sc = Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=3.0)
+            gs = cls(FlyConfig(PARAMS, sc), client, make_controller("mpc-pid", PARAMS))
+            gs.connect()
+            res = gs.fly()
+        finally:
+            stop_sitl(sitl, th)
+            client.close()
+        assert res["stop_reason"] == "completed" and res["input_delay_ms"] == pytest.approx(20.0, abs=3.0)
+        out[name] = (res["overshoot_deg"], _true_overshoot_deg(tmp_path / name, 30.0), res)
+    (tel_old, true_old, _), (tel_new, true_new, res) = out["cycle-stamped"], out["vehicle-stamped"]
+    assert res["measurement_age_ms_median"] == pytest.approx(21.0, abs=3.0)  # downlink 20 ms + waiting
+    assert tel_new < 0.6 and true_new < 0.6, out
+    assert tel_new < tel_old - 0.5 and true_new < true_old - 0.5, out

@@ -266,3 +266,58 @@ def test_param_set_refused_while_active_and_accepted_in_failsafe():
     sitl.transport.inject(enc.param_set("RATE_RLL_P", 2.5), GCS)
     _pump(sitl, 2.1)
     assert sitl.rate_gains[0].kp == pytest.approx(2.5)
+
+
+def _gs_feed(gs, raws, now):
+    for raw in raws:
+        for f in gs.parser.feed(raw):
+            gs._handle(f, now=now)
+
+
+def test_measurement_is_stamped_with_its_vehicle_time_on_the_local_clock():
+    """The MPC-PID's predictor runs from Measurement.t_s to t + input delay: the stamp must be the time the
+    vehicle took the sample (here 25 ms before the cycle: 20 ms downlink + 5 ms waiting), not the cycle time."""
+    class DelayOnly:  # the one controller method the TIMESYNC path calls
+        input_delay_s = None
+
+        def set_input_delay(self, d):
+            self.input_delay_s = d
+
+    gs = GroundStation(FlyConfig(PARAMS, scenario=None), FakeTransport(), DelayOnly())
+    enc = Encoder(1, 1)
+    # TIMESYNC: request sent at local 100.000, vehicle clock read 7.020 (its time), answered at local 100.040
+    gs._timesync_pending[123] = 100.0
+    _gs_feed(gs, [enc.timesync(int(7.020e9), 123)], now=100.040)
+    assert gs._clock_offset_s == pytest.approx(100.020 - 7.020)  # local = vehicle + 93 s
+    assert gs.stats.rtts_s == [pytest.approx(0.040)]
+    assert gs.controller.input_delay_s == pytest.approx(0.020)  # the uplink half: when a command acts
+    # sampled at vehicle 7.100 (= local 100.100), arrives at local 100.120, used at local 100.125
+    _gs_feed(gs, [enc.attitude(7.100, np.array([0.1, 0, 0]), np.zeros(3)), enc.local_position_ned(7.1, 1, 0),
+                  enc.sys_status(11.5)], now=100.120)
+    m, state, gap = gs.estimate(100.125, 2.0, 0.01)
+    assert state == "fresh" and gap == pytest.approx(0.005)
+    assert m.t_s == pytest.approx(2.0 - 0.025)  # flight time axis: 25 ms before the cycle at t = 2.0
+    assert gs.stats.measurement_ages_s == [pytest.approx(0.025)]
+
+
+def test_stale_attitude_is_not_fed_again_as_a_new_measurement():
+    gs = GroundStation(FlyConfig(PARAMS, scenario=None), FakeTransport(), controller=None)
+    enc = Encoder(1, 1)
+    att = enc.attitude(5.0, np.array([0.1, 0, 0]), np.array([0.5, 0, 0]))
+    _gs_feed(gs, [att, enc.local_position_ned(5.0, 1, 0), enc.sys_status(11.5)], now=50.0)
+    m1, s1, _ = gs.estimate(50.001, 1.0, 0.01)
+    assert s1 == "fresh"
+    # next cycle: nothing newer arrived -> not the same frame again, but a prediction from it
+    m2, s2, gap = gs.estimate(50.011, 1.01, 0.01)
+    assert s2 == "stale" and gap == pytest.approx(0.011)
+    assert m2.euler_rad[0] == pytest.approx(0.1 + 0.5 * 0.011, rel=1e-6)
+    assert m2.t_s == pytest.approx(m1.t_s + 0.011)  # dated when the prediction holds (the cycle)
+    # the same time stamp re-sent (a duplicate / a vehicle whose clock stalled) does not refresh it
+    _gs_feed(gs, [enc.attitude(5.0, np.array([0.1, 0, 0]), np.array([0.5, 0, 0]))], now=50.02)
+    _, s3, gap3 = gs.estimate(50.03, 1.02, 0.01)
+    assert s3 == "predicted" and gap3 == pytest.approx(0.03)
+    assert gs.estimate(50.2, 1.2, 0.01)[1] == "hold"
+    # a newer stamp is fresh again
+    _gs_feed(gs, [enc.attitude(5.21, np.array([0.2, 0, 0]), np.zeros(3))], now=50.21)
+    m4, s4, _ = gs.estimate(50.211, 1.21, 0.01)
+    assert s4 == "fresh" and m4.euler_rad[0] == pytest.approx(0.2)

@@ -6,13 +6,27 @@ replies are time-stamped as they arrive. A cycle reads the latest measurement (A
 controller, and writes SET_ATTITUDE_TARGET (line 18). Cycles released more than one period late are
 skipped and counted as deadline misses.
 
-Telemetry gaps: if the latest ATTITUDE is older than two periods the measurement is predicted forward
-with its own rates (angles += rates * age, z += vz * age) for up to ``predict_limit_s``; after that the
-station holds: it sends zero body rates with the last thrust and does not update the controller (so
-integrators do not wind up on stale data) until telemetry returns.
+Telemetry gaps: a measurement is fed to the controller as new only once per vehicle time stamp. If no
+ATTITUDE with a newer time stamp has arrived since the last cycle (a repeated frame, or the next one not yet
+in), the measurement is predicted forward with its own rates (angles += rates * gap, z += vz * gap, ``gap``
+= time since the newest stamp arrived): state ``stale`` while the gap is at most two periods (jitter), then
+``predicted`` up to ``predict_limit_s`` (a telemetry gap); after that the station holds: it sends zero body
+rates with the last thrust and does not update the controller (so integrators do not wind up on stale
+data) until telemetry returns.
 
-The link's round trip is measured with TIMESYNC (2 Hz); ``controller.set_input_delay(median RTT / 2)``
-feeds it to the delay compensation (MPC-PID; the PID ignores it, as in the paper's baseline).
+Delay: the link's round trip is measured with TIMESYNC (2 Hz). The loop delay has two halves, and the
+MPC-PID's predictor (``control.delay``) propagates the measured state from ``Measurement.t_s`` to
+``t + input_delay`` under the commands already sent, each taking effect ``input_delay`` after it was sent:
+
+* uplink (command latency): ``controller.set_input_delay(median RTT / 2)`` - when a command acts;
+* downlink (telemetry age): each measurement is stamped with the time it was taken on the vehicle,
+  ``time_boot_ms`` mapped to the local clock with the TIMESYNC offset (``local = vehicle + offset``,
+  ``offset = t_request + RTT / 2 - tc1``, median of the last 9), expressed on the flight's time axis. The
+  prediction window then spans the measurement's whole age plus the uplink latency (the full loop delay).
+
+Stamping the measurement (rather than passing the full RTT as the input delay) keeps the command buffer's
+effect times physical (a command acts RTT/2 after it leaves, not RTT) and also covers how long the frame
+waited on the vehicle and on the ground. The PID ignores both, as in the paper's baseline.
 
 Before the flight the station sets the vehicle's rate-loop gains to ``controller.inner_rate_gains`` with
 PARAM_SET and waits for every PARAM_VALUE echo: the PID's rate loop then runs on the flight controller
@@ -83,11 +97,14 @@ class FlyStats:
     deadline_misses: int = 0
     predicted_cycles: int = 0
     hold_cycles: int = 0
+    stale_cycles: int = 0  # no newer ATTITUDE time stamp since the last cycle (jitter): predicted, not re-fed
     telemetry_gaps: int = 0
     vehicle_failsafe_events: int = 0
     unsafe_commands: int = 0  # non-finite commands replaced by hover (sim.simulate.safe_command)
     voltages_v: list[float] = field(default_factory=list)
     rtts_s: list[float] = field(default_factory=list)
+    clock_offsets_s: list[float] = field(default_factory=list)  # TIMESYNC: local clock - vehicle clock
+    measurement_ages_s: list[float] = field(default_factory=list)  # vehicle sample -> controller, fresh cycles
     lateness_s: list[float] = field(default_factory=list)
     solve_times_s: list[float] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
@@ -112,6 +129,10 @@ class GroundStation:
         self._last_seq: int | None = None
         self._timesync_pending: dict[int, float] = {}
         self._input_delay_s: float | None = None
+        self._clock_offset_s: float | None = None  # local clock = vehicle clock + offset (TIMESYNC)
+        self._last_fed_vehicle_t_s = -math.inf  # vehicle time stamp of the last measurement fed as new
+        self._flight_s = 0.0
+        self._flight_wall_s = 0.0
         self._attitude_arrivals: list[float] = []
         self.injection_result: int | None = None  # COMMAND_ACK of the SITL's collision injection
         self._stop = False
@@ -199,7 +220,12 @@ class GroundStation:
         elif kind == "TIMESYNC" and msg.tc1 != 0:
             sent = self._timesync_pending.pop(msg.ts1, None)
             if sent is not None:
-                self.stats.rtts_s.append(now - sent)
+                rtt = now - sent
+                self.stats.rtts_s.append(rtt)
+                # the vehicle read its clock (tc1) half a round trip after we sent the request
+                if len(self.stats.clock_offsets_s) < 100_000:
+                    self.stats.clock_offsets_s.append(sent + rtt / 2.0 - msg.tc1 / 1e9)
+                self._clock_offset_s = statistics.median(self.stats.clock_offsets_s[-9:])
                 self._update_input_delay()
         elif kind == "COMMAND_ACK" and msg.command == INJECT_COLLISION_CMD:
             self.injection_result = int(msg.result)
@@ -312,20 +338,41 @@ class GroundStation:
         return base + (phase + self.cfg.phase_margin_s) % period_s
 
     # ---- estimate --------------------------------------------------------------------------------------
+    def measurement_time_local(self) -> float:
+        """Local-clock time at which the latest ATTITUDE was sampled on the vehicle.
+
+        ``time_boot_ms + offset`` (TIMESYNC), never later than its arrival; before the first TIMESYNC
+        answer: the arrival time minus the uplink estimate (symmetric link), or the arrival time."""
+        tel = self.telemetry
+        if self._clock_offset_s is not None:
+            return min(tel.vehicle_t_s + self._clock_offset_s, tel.received_at_s)
+        return tel.received_at_s - (self._input_delay_s or 0.0)
+
     def estimate(self, now: float, t_flight_s: float,
                  period_s: float) -> tuple[Measurement | None, str, float]:
+        """The measurement for the cycle at flight time ``t_flight_s`` (local clock ``now``), its state
+        (fresh | stale | predicted | hold) and the telemetry gap (s since the newest time stamp arrived).
+
+        The measurement is stamped on the flight's time axis with the time it was taken on the vehicle
+        (``t_flight_s - (now - measurement_time_local())``), so the MPC-PID's delay predictor covers its age."""
         m = self.telemetry.measurement()
         if m is None:
             return None, "hold", math.inf
-        age = now - self.telemetry.received_at_s
-        if age <= 2.0 * period_s:
-            fresh = Measurement(t_flight_s, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
-            return fresh, "fresh", age
-        if age <= self.cfg.predict_limit_s:
-            eul = m.euler_rad + m.rates_rad_s * age  # small-angle: Euler rates ~ body rates near level
-            pred = Measurement(t_flight_s, eul, m.rates_rad_s, m.z_m + m.vz_m_s * age, m.vz_m_s, m.voltage_v)
-            return pred, "predicted", age
-        return None, "hold", age
+        gap = now - self.telemetry.advanced_at_s
+        t_meas = t_flight_s - (now - self.measurement_time_local())
+        last = self._last_fed_vehicle_t_s
+        if gap <= 2.0 * period_s and (m.t_s > last or m.t_s < last - 1.0):  # (> 1 s back: the vehicle rebooted)
+            self._last_fed_vehicle_t_s = m.t_s
+            if len(self.stats.measurement_ages_s) < 100_000:
+                self.stats.measurement_ages_s.append(t_flight_s - t_meas)
+            fresh = Measurement(t_meas, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
+            return fresh, "fresh", gap
+        if gap <= self.cfg.predict_limit_s:
+            # already fed (or late): predict forward instead of feeding the same frame as new
+            eul = m.euler_rad + m.rates_rad_s * gap  # small-angle: Euler rates ~ body rates near level
+            pred = Measurement(t_meas + gap, eul, m.rates_rad_s, m.z_m + m.vz_m_s * gap, m.vz_m_s, m.voltage_v)
+            return pred, ("stale" if gap <= 2.0 * period_s else "predicted"), gap
+        return None, "hold", gap
 
     # ---- flight ----------------------------------------------------------------------------------------
     def fly(self) -> dict:
@@ -371,11 +418,13 @@ class GroundStation:
                 t_flight = k * period
                 ref = sc.reference_at(t_flight)
                 meas, state, age = self.estimate(now, t_flight, period)
-                if state != last_state:
-                    if state != "fresh":
-                        self.stats.telemetry_gaps += state == "predicted" or last_state == "fresh"
-                    self.event(f"telemetry {state}", f"age {age * 1000:.0f} ms")
-                    last_state = state
+                self.stats.stale_cycles += state == "stale"
+                link_state = "fresh" if state == "stale" else state  # jitter is not a telemetry gap
+                if link_state != last_state:
+                    if link_state != "fresh":
+                        self.stats.telemetry_gaps += link_state == "predicted" or last_state == "fresh"
+                    self.event(f"telemetry {link_state}", f"age {age * 1000:.0f} ms")
+                    last_state = link_state
                 solve_s = math.nan
                 if meas is None:
                     self.stats.hold_cycles += 1
@@ -435,6 +484,8 @@ class GroundStation:
             stop_reason = "stopped"
         self.event("flight end", stop_reason)
         self.close_logs()
+        self._flight_s = min(k, n_cycles) * period  # flight time covered (skipped cycles included)
+        self._flight_wall_s = max(self.clock() - t_start, 0.0)
         return self._result(np.array(t_rec), np.array(ref_rec).reshape(-1, 4),
                             np.array(meas_rec).reshape(-1, 3), np.array(z_rec), stop_reason)
 
@@ -457,6 +508,10 @@ class GroundStation:
             out.update(compute_metrics(t, ref[:, 1 + ax], meas[:, ax], step_times_s=times,
                                        wrap=sc.axis == "yaw"))
             out["altitude_rmse_m"] = float(np.sqrt(np.mean((z - ref[:, 0]) ** 2)))
+        # the ground station only knows what the vehicle told it: the metrics above are computed on the
+        # telemetry (the flight controller's 10 ms low-passed estimate, as received), where `simulate` uses the
+        # plant's true angle (see docs/link.md)
+        out["metrics_source"] = "telemetry"
         s = self.stats
         lat_ms = np.asarray(s.lateness_s) * 1000.0
         sol_us = np.asarray(s.solve_times_s) * 1e6
@@ -478,6 +533,10 @@ class GroundStation:
             "link_rtt_ms_median": float(np.median(s.rtts_s) * 1000.0) if s.rtts_s else None,
             "link_rtt_ms_max": float(np.max(s.rtts_s) * 1000.0) if s.rtts_s else None,
             "input_delay_ms": self._input_delay_s * 1000.0 if self._input_delay_s is not None else None,
+            # vehicle sample -> controller (downlink latency + waiting), the part the time stamps compensate
+            "measurement_age_ms_median": (float(np.median(s.measurement_ages_s)) * 1000.0
+                                          if s.measurement_ages_s else None),
+            "clock_offset_ms": self._clock_offset_s * 1000.0 if self._clock_offset_s is not None else None,
             "msgs_sent": s.msgs_sent,
             "msgs_received": s.msgs_received,
             "msgs_dropped": s.msgs_dropped,
@@ -487,12 +546,16 @@ class GroundStation:
             "telemetry_gaps": s.telemetry_gaps,
             "predicted_cycles": s.predicted_cycles,
             "hold_cycles": s.hold_cycles,
+            "stale_cycles": s.stale_cycles,
             "vehicle_failsafe_events": s.vehicle_failsafe_events,
             "signing": self.verifier is not None,
             "seed": sc.seed,
             "disturbance_injected": (self.injection_result == mavlink2.MAV_RESULT_ACCEPTED
                                      if sc.kind == "disturbance" else None),
             "wall_time_s": self.now_s(),
+            "sim_time_s": self._flight_s,  # flight seconds flown (the cycles' time axis)
+            # as in `simulate`: flight seconds per wall second of the flight loop (~1: real time)
+            "realtime_factor": (self._flight_s / self._flight_wall_s if self._flight_wall_s > 0 else None),
             "unsafe_commands": s.unsafe_commands,
             "min_voltage_v": min(s.voltages_v) if s.voltages_v else None,
         })
