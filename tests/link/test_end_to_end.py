@@ -58,6 +58,10 @@ def test_udp_pid_step_converges_with_timing_and_link_figures(tmp_path):
                   "link_rtt_ms_median", "msgs_sent", "msgs_received", "msgs_dropped", "overshoot_deg"):
             assert res[k] is not None, k
         assert 0 < res["link_rtt_ms_median"] < 100
+        # like simulate's JSON: flight seconds and real-time factor; and where the metrics come from
+        assert res["sim_time_s"] == pytest.approx(3.0) and 0.9 < res["realtime_factor"] < 1.1
+        assert res["metrics_source"] == "telemetry"
+        assert 0 < res["measurement_age_ms_median"] < 10 and res["clock_offset_ms"] is not None
         # the vehicle flew the PID's rate gains, set over PARAM_SET
         assert sitl.rate_gains[0].kp == pytest.approx(PARAMS.pid.rate_gains[0].kp, rel=1e-6)
     finally:
