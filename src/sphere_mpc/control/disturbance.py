@@ -14,6 +14,8 @@ plain one.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -77,11 +79,13 @@ class DisturbanceDetector:
                     self.estimate[:] = 0.0
                     self.active = False
             return self.estimate.copy()
-        fire = np.isfinite(res) & (np.abs(res) > self.threshold)
-        self.fired = fire
-        if fire.any():
+        dec = self.decay
+        fire = [math.isfinite(r) and abs(r) > th for r in (r0, r1, r2, r3)]
+        self.fired = np.array(fire)
+        if any(fire):
             self.fire_count += 1
-        self.estimate = np.where(fire, res, self.estimate * self.decay)
+        self.estimate = np.array([r if f else e * dec for r, f, e in zip((r0, r1, r2, r3), fire,
+                                                                          self.estimate.tolist(), strict=True)])
         self.active = True
         return self.estimate.copy()
 
