@@ -62,7 +62,6 @@ class SegmentPropagator:
         self.b_c = np.asarray(b_c, dtype=float)
         self.w_c = np.asarray(w_c, dtype=float)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._stacked: dict[tuple[int, ...], np.ndarray] = {}
         self._pieces: dict[tuple[int, ...], np.ndarray] = {}
         self._packed: dict[int, np.ndarray] = {}  # [A | B | c] per piece length (ns)
 
@@ -87,7 +86,6 @@ class SegmentPropagator:
         self._cache[int(round(h_s * 1e9))] = discrete
         self._pieces.clear()
         self._packed.clear()
-        self._stacked.clear()
 
     def pieces(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
         """``[A_p | B_p | c_p]`` of each piece, shape (k, n, n + m + 1), for these lengths (ns); cached."""
@@ -111,30 +109,6 @@ class SegmentPropagator:
                 self._pieces.clear()
             self._pieces[lengths_ns] = arr
         return arr
-
-    def stacked(self, lengths_ns: tuple[int, ...]) -> np.ndarray:
-        """``L (8, 8 + 4 m + 1)`` with ``x_end = L [x; u_1; ...; u_m; 1]`` over pieces of these lengths (ns)."""
-        mat = self._stacked.get(lengths_ns)
-        if mat is None:
-            n, m = self.b_c.shape
-            k = len(lengths_ns)
-            mat = np.zeros((n, n + m * k + 1))
-            phi = np.eye(n)
-            const = np.zeros(n)
-            cols = []
-            for h_ns in reversed(lengths_ns):  # from the last piece backwards
-                a, b, c = self.discrete(h_ns * 1e-9)
-                cols.append(phi @ b)
-                const += phi @ c
-                phi = phi @ a
-            mat[:, :n] = phi
-            for j, col in enumerate(reversed(cols)):
-                mat[:, n + m * j:n + m * (j + 1)] = col
-            mat[:, -1] = const
-            if len(self._stacked) > 256:
-                self._stacked.clear()
-            self._stacked[lengths_ns] = mat
-        return mat
 
     def step(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
         """State after ``h_s`` seconds of constant input ``u`` from ``x``, shape (8,)."""

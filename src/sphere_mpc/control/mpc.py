@@ -29,7 +29,10 @@ disturbance that pushes the state outside them never makes the QP infeasible).
 
 Fixed model: H is constant; DAQP is set up (Cholesky factor) once and each solve only updates the
 linear term ``f`` (one matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the
-previous active set. Re-linearised model: prediction matrices and H are rebuilt from the given model.
+previous active set; in the controller the whole fixed-model step (delay prediction, the unconstrained
+check, Tm) is one compiled call (``fixed_step``). Re-linearised model: H and f are rebuilt from the given
+model every cycle by a compiled kernel that uses the block-Toeplitz structure of the output rows
+(``_nb_condense``), factored by LAPACK; see ``_solve_relin_fast``.
 """
 
 from __future__ import annotations
@@ -534,16 +537,7 @@ class LinearMPC:
         self._lo_scalar = float(self._f_lo.min())
         self._hi_scalar = float(self._f_hi.max())
         self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        idx = np.arange(self.horizon)[:, None] - np.arange(self.horizon)[None, :]
-        self._toeplitz_idx = np.where(idx >= 0, idx, self.horizon)
-        # flat gather index: Sy[4i + a, 4j + b] = cab[toeplitz[i, j], a, b]
-        nb = N_OUTPUTS * N_INPUTS
-        ii = np.arange(self.horizon * N_OUTPUTS)[:, None]
-        jj = np.arange(self.horizon * N_INPUTS)[None, :]
-        self._sy_flat_idx = (self._toeplitz_idx[ii // N_OUTPUTS, jj // N_INPUTS] * nb
-                             + (ii % N_OUTPUTS) * N_INPUTS + jj % N_INPUTS)
-        self._ur_map = np.tile(self.M.T @ self.R, (self.horizon, 1))  # (4N x 4): u_r -> stacked M'R u_r
-        self._mrm = np.ascontiguousarray(self.M.T @ self.R)  # u_r -> M'R u_r (one block of _ur_map)
+        self._mrm = np.ascontiguousarray(self.M.T @ self.R)  # u_r -> M'R u_r (each block of the f0 term)
         self._wq_diag = np.ascontiguousarray(np.diag(self.W))
         self._rw_small = np.ascontiguousarray(self.M.T @ self.R @ self.M)
         self._nu = N_INPUTS * self.horizon
@@ -712,38 +706,6 @@ class LinearMPC:
         res = MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
         return x0, res, (ur if flag == 1 else None)
 
-    def _relin_terms(self, model: DiscreteModel, u_ref: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Output-row-only QP terms for a re-linearised model (no terminal cost, held reference).
-
-        Returns ``(H, Fx, Fr_held, Fd, f0, Bw)``; the same QP as :meth:`_qp_terms` (tested), formed from
-        ``C A^k B M`` only (the full 8N x 4N Sbar is never built on this path).
-        """
-        big_n, ny = self.horizon, N_OUTPUTS
-        a = model.A
-        bw = model.B.dot(self.M)
-        # C A^k for k = 0..N by doubling: [P; P A^(2^j)] (log2 N products instead of N)
-        cpow = C_OUTPUT
-        apow = a
-        while cpow.shape[0] < (big_n + 1) * ny:
-            cpow = np.vstack([cpow, cpow.dot(apow)])
-            apow = apow.dot(apow)
-        cpow = cpow[:(big_n + 1) * ny].reshape(big_n + 1, ny, N_STATES)
-        cpsum = np.cumsum(cpow[:big_n], axis=0)  # C sum_{i<=k} A^i
-        cab = np.zeros((big_n + 1, ny, N_INPUTS))
-        cab[:big_n] = cpow[:big_n].dot(bw)
-        sy = cab.ravel().take(self._sy_flat_idx).reshape(big_n * ny, big_n * N_INPUTS)
-        ty = cpow[1:].reshape(big_n * ny, N_STATES)
-        sdy = cpsum[:, :, 4:8].reshape(big_n * ny, 4)  # E selects z_dot, p, q, r
-        scy = cpsum.dot(offset).reshape(big_n * ny)
-        wsy = self._w_stack[:, None] * sy
-        wsyt = wsy.T
-        h = sy.T.dot(wsy)
-        h += self._rw_blk
-        h *= 2.0  # H = 2 (Sbar' Qbar Sbar + Rbar)
-        nu = big_n * N_INPUTS
-        return (h, 2.0 * wsyt.dot(ty), -2.0 * wsyt.reshape(nu, big_n, ny).sum(axis=1), 2.0 * wsyt.dot(sdy),
-                2.0 * wsyt.dot(scy) - 2.0 * self._ur_map.dot(u_ref), bw)
-
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:
         offset = model.offset
@@ -753,7 +715,7 @@ class LinearMPC:
         nu = N_INPUTS * self.horizon
         h = np.empty((nu, nu))
         f = np.empty(nu)
-        # the same QP as _relin_terms / _qp_terms (tested), condensed by the compiled block-Toeplitz kernel
+        # the same QP as _qp_terms (tested), condensed by the compiled block-Toeplitz kernel
         _nb_condense(a, bw, offset, dvec, x, ref, self._wq_diag, self._rw_small, self._mrm.dot(u_ref),
                      self.horizon, h, f)
         src_tail = (a, bw, offset, dvec, x)
