@@ -166,8 +166,9 @@ class MpcPidController:
             self.last_disturbance = self._zero4
         self._prev_x, self._prev_t = x, t_meas
         res = ur = None
-        if model is None and self.mpc._fast and "solve" not in self.mpc.__dict__ and "predict" not in vars(
-                self.predictor):
+        mpc = self.mpc
+        if (model is None and type(mpc) is LinearMPC and mpc._fast and "solve" not in mpc.__dict__
+                and "predict" not in vars(self.predictor)):
             # fixed model: delay prediction, unconstrained shortcut and Tm in one compiled call (DAQP when a rotor
             # bound is violated); the same numbers as the steps below (tested)
             if self.delay_compensation:
