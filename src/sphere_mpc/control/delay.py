@@ -104,7 +104,11 @@ class SegmentPropagator:
                     pk[:, n + m] = c
                     packed[h_ns] = pk
                 one.append(pk)
-            arr = one[0][None] if len(one) == 1 else np.stack(one)
+            if all(pk is one[0] for pk in one):  # one length throughout (the usual case): one broadcast copy
+                arr = np.empty((len(one), *one[0].shape))
+                arr[:] = one[0]
+            else:
+                arr = np.stack(one)
             if len(self._pieces) > 256:
                 self._pieces.clear()
             self._pieces[lengths_ns] = arr
