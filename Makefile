@@ -7,7 +7,7 @@ export MPLBACKEND := Agg
 
 # numba caches compiled kernels per source file but does not notice edits to the files they call into:
 # drop the caches whenever any numba module changes (fresh clones and CI have none).
-NUMBA_SRC := src/sphere_mpc/model/plant.py src/sphere_mpc/control/pid.py src/sphere_mpc/sim/kernel.py
+NUMBA_SRC := $(sort $(shell grep -rl --include='*.py' numba src))
 NUMBA_HASH := $(shell cat $(NUMBA_SRC) 2>/dev/null | cksum | cut -d' ' -f1)
 
 .PHONY: demo test lint bench clean numba-cache

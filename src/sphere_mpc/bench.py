@@ -137,7 +137,9 @@ def _qp_instances(params: Params, calls):
     return ctrl.mpc, captured
 
 
-def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
+def _cvxpy_times(mpc, instances, repeats: int, tight: bool = True) -> tuple[np.ndarray, float]:
+    """CVXPY + OSQP on the captured QPs. ``tight``: solved to the accuracy DAQP gives (eps 1e-7, polished);
+    otherwise OSQP's defaults (eps 1e-3: faster, but plans differ from the optimum by ~1e-2 N)."""
     import cvxpy as cp
 
     g = mpc._g_stack  # f = G [x; r; d; 1]
@@ -154,7 +156,11 @@ def _cvxpy_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
         for x, ref, d, plan, _ in instances:
             zpar.value = np.concatenate([x, ref, d, [1.0]])
             t0 = time.perf_counter()
-            prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=True)
+            if tight:
+                prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000,
+                           polishing=True)
+            else:
+                prob.solve(solver=cp.OSQP, warm_start=True)
             times.append(time.perf_counter() - t0)
             if rep == 0 and plan is not None and w.value is not None:
                 diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ mpc.M.T - plan))))
@@ -297,6 +303,12 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["mpc_fixed_qp_us_median"], out["mpc_fixed_qp_us_p99"] = _us(np.array([i[4] for i in instances]))
     out["mpc_relin_us_median"], out["mpc_relin_us_p99"] = _us(t_relin)
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
+    # the same reference at OSQP's default tolerances: a lower bound on what CVXPY costs, stated beside it
+    with _quiet_stdout():
+        t_cvx_default, cvx_default_diff = _cvxpy_times(mpc, instances, 1, tight=False)
+    out["cvxpy_default_tol_us_median"], _ = _us(t_cvx_default)
+    out["cvxpy_default_tol_max_plan_diff"] = cvx_default_diff
+    out["speedup_vs_cvxpy_default_tol"] = out["cvxpy_default_tol_us_median"] / out["mpc_fixed_us_median"]
     out["osqp_direct_us_median"], out["osqp_direct_us_p99"] = _us(t_osqp)
     out["osqp_direct_max_plan_diff"] = osqp_diff
     n_cl = len(calls) // 2  # first half: closed-loop inputs, second half: perturbed
