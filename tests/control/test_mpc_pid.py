@@ -212,7 +212,9 @@ def test_closed_loop_ablation_switches_change_results():
     params = Params()
     a, _ = _step(params, 0.04)
     b, _ = _step(params, 0.04, delay_compensation=False)
-    assert a["rmse_deg"] != b["rmse_deg"]
+    # the compensation must help, not merely change things: 40 ms uncompensated makes the step overshoot
+    assert a["overshoot_deg"] + 1.0 < b["overshoot_deg"]
+    assert a["rmse_deg"] < b["rmse_deg"]
     c = MpcPidController(params)
     d = MpcPidController(params, suppression=False)
     sc = sim.Scenario(kind="disturbance", axis="roll", duration_s=3.0, seed=0)
@@ -220,6 +222,8 @@ def test_closed_loop_ablation_switches_change_results():
     md = sim.simulate(params, d, sc).metrics()
     assert c.detector.fire_count > 0 and d.detector.fire_count == 0
     assert mc["max_error_deg"] != md["max_error_deg"]
+    # the estimate enters against the disturbance: never a larger peak (the effect is small: docs/paper-notes.md)
+    assert mc["max_error_deg"] <= md["max_error_deg"]
 
 
 @pytest.mark.parametrize("variant", ["mpc-pid", "mpc"])
