@@ -250,3 +250,95 @@ def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
     assert fused.mpc.counts["shortcut"] > 0 and fused.mpc.counts["daqp"] > 0
     assert fused.mpc.counts == plain.mpc.counts
     assert fused.detector.fire_count == plain.detector.fire_count > 0
+
+
+# ----- re-linearised mode (Algorithm 2 line 5): the lift-vs-attitude coupling ----------------------------------
+def test_relinearised_lift_coupling_makes_the_attitude_an_altitude_actuator():
+    """The mechanism behind the literal re-linearised model's bad closed loop (docs/paper-notes-mpc.md).
+
+    At roll 0.05 rad with a 10 deg reference the roll dynamics of the re-linearised and the hover model are the
+    same; the first roll torque differs only through dz''/dphi = -(T/m) sin(phi) cos(theta): with it, the torque
+    depends on the altitude bookkeeping (thrust reference above / at the linearisation thrust: 2x / 0.7x the
+    fixed model's), i.e. the MPC rolls to regulate altitude (Table III: z weight 8100, angle 4, thrust 25).
+    Without it (frozen tilt, the default) the roll torque is the fixed model's.
+    """
+    from sphere_mpc.model.linear import compose, linearize
+
+    params = Params()
+    mpc = LinearMPC(params, rotor_constraints=False)
+    x = np.array([1.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ref = np.array([1.0, math.radians(10.0), 0.0, 0.0])
+    mg = mpc.u_ref[0]
+    u_lin = np.array([mg / math.cos(x[1]), 0.0, 0.0, 0.0])
+    u_hi = np.array([mg / math.cos(ref[1]), 0.0, 0.0, 0.0])  # the controller's input reference
+    tau_fixed = mpc.solve(x, ref).first_input()[1]
+    coupled = compose(linearize(params, x, u_lin, 0.01), 2)
+    frozen = compose(linearize(params, x, u_lin, 0.01, lift_coupling=False), 2)
+    assert coupled.A_c[4, 1] == pytest.approx(-u_lin[0] / params.vehicle.mass_kg * math.sin(x[1]))
+    assert frozen.A_c[4, 1] == 0.0 and frozen.A_c[4, 2] == 0.0
+    mask = np.ones_like(coupled.A_c, dtype=bool)
+    mask[4, 1:3] = False
+    np.testing.assert_array_equal(frozen.A_c[mask], coupled.A_c[mask])
+    np.testing.assert_array_equal(frozen.f_lin, coupled.f_lin)
+    tau_c_hi = mpc.solve(x, ref, model=coupled, u_ref=u_hi).first_input()[1]
+    tau_c_lin = mpc.solve(x, ref, model=coupled, u_ref=u_lin).first_input()[1]
+    assert tau_c_hi > 1.8 * tau_fixed  # the plan climbs; rolling further sheds lift
+    assert tau_c_lin < 0.8 * tau_fixed  # rolling sheds lift the thrust reference does not give back
+    for u_r in (u_lin, u_hi):
+        tau_f = mpc.solve(x, ref, model=frozen, u_ref=u_r).first_input()[1]
+        assert tau_f == pytest.approx(tau_fixed, rel=1e-6)
+
+
+def _ideal_loop(params, controller, angle_deg, duration_s=2.0):
+    """Closed loop on the ideal eq. 14 plant: torques and thrust applied exactly (RK4, 1 ms), 10 ms re-solve,
+    no delay. Returns (peak roll deg, final roll deg, max |z - z_ref| m)."""
+    from sphere_mpc.model.linear import dynamics
+
+    controller.set_input_delay(0.0)
+    x = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ref = np.array([1.0, math.radians(angle_deg), 0.0, 0.0])
+    h, peak, dz = 0.001, -np.inf, 0.0
+    for k in range(int(round(duration_s / 0.01))):
+        t = 0.01 * k
+        cmd = controller.update(t, Measurement(t_s=t, euler_rad=x[1:4].copy(), rates_rad_s=x[5:8].copy(), z_m=x[0],
+                                               vz_m_s=x[4], voltage_v=11.5), ref)
+        u = np.r_[cmd.thrust_n, cmd.setpoint]
+        for _ in range(10):
+            k1 = dynamics(params, x, u)
+            k2 = dynamics(params, x + h / 2 * k1, u)
+            k3 = dynamics(params, x + h / 2 * k2, u)
+            k4 = dynamics(params, x + h * k3, u)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        peak, dz = max(peak, math.degrees(x[1])), max(dz, abs(x[0] - 1.0))
+    assert controller.stats.fallbacks == 0
+    return peak, math.degrees(x[1]), dz
+
+
+@pytest.mark.parametrize("angle_deg", [10.0, 30.0])
+def test_relinearised_closed_loop_on_ideal_plant_agrees_with_fixed(angle_deg):
+    """MPC torques on the ideal eq. 14 plant: the re-linearised MPC (frozen tilt) follows the fixed model's step
+    (the attitude dynamics are the same to first order); the literal Jacobian overshoots (13.2 deg on 10 deg,
+    48.5 deg on 30 deg before the change)."""
+    params = Params()
+    fixed = _ideal_loop(params, MpcPidController(params, "mpc", suppression=False), angle_deg)
+    relin = _ideal_loop(params, MpcPidController(params, "mpc", suppression=False, relinearize=True), angle_deg)
+    assert relin[0] == pytest.approx(fixed[0], abs=0.05)
+    assert relin[1] == pytest.approx(fixed[1], abs=0.05)
+    assert relin[2] < 0.03
+    literal = _ideal_loop(params, MpcPidController(params, "mpc", suppression=False, relinearize=True,
+                                                   relin_lift_coupling=True), angle_deg)
+    assert literal[0] > angle_deg * 1.25  # the mechanism: the attitude regulates altitude
+
+
+@pytest.mark.parametrize("angle_deg", [10.0, 30.0])
+def test_relinearised_mpc_pid_settles_step_on_nonlinear_plant(angle_deg):
+    """``--relinearize`` on the simulated vehicle (before: 18.1 / 26.1 deg overshoot, final error 5.6 / 27.4 deg, a
+    +-25 deg limit cycle): small overshoot, settled like the fixed model."""
+    params = Params()
+    c = MpcPidController(params, relinearize=True)
+    m = sim.simulate(params, c, sim.Scenario(kind="step", axis="roll", angle_deg=angle_deg, duration_s=5.0,
+                                             seed=0)).metrics()
+    assert m["overshoot_deg"] <= 1.0
+    assert abs(m["final_error_deg"]) <= 0.5
+    assert m["altitude_rmse_m"] < 0.02
+    assert m["fallbacks"] == 0 and m["unsafe_commands"] == 0

@@ -8,7 +8,9 @@ Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
 3. delay compensation (eq. 8-11): predict the state at the moment the new command takes effect
    (:mod:`.delay`); without it the MPC starts from the measured state;
 4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
-   the measured state (Algorithm 2 line 5) with its affine term;
+   the measured state (Algorithm 2 line 5) with its affine term; by default without the first-order
+   lift-vs-attitude coupling of the z row (``relin_lift_coupling``: with Table III weights the MPC
+   otherwise uses the attitude as its altitude actuator; docs/paper-notes-mpc.md);
 5. ``Tm`` (eq. 13, DESIGN.md reading): the MPC's torques become desired body rates as the rates the
    plan's inputs reach ``lookahead_steps`` prediction steps ahead through the model (the disturbance term
    excluded: rejecting the actual disturbance is the inner rate loop's job); the thrust
@@ -47,14 +49,19 @@ class MpcPidController:
     """The paper's MPC-PID (``variant="mpc-pid"``) or MPC torques to the mixer (``variant="mpc"``).
 
     Switches default to ``params.mpc`` (None = take the configured value); ``input_delay_s`` is the
-    configured command latency (``set_input_delay`` replaces it, e.g. with a measured one). Implements
+    configured command latency (``set_input_delay`` replaces it, e.g. with a measured one).
+    ``relin_lift_coupling`` (re-linearised mode only): keep the z row's attitude derivatives
+    ``dz''/dphi, dz''/dtheta`` in the re-linearised model (the literal Jacobian of eq. 14). Default False:
+    the thrust's vertical effectiveness is frozen at the linearisation point (as the fixed model's tilt
+    compensation does); with the literal Jacobian and Table III weights the MPC rolls to regulate
+    altitude and the loop overshoots / limit-cycles (docs/paper-notes-mpc.md). Implements
     :class:`~sphere_mpc.control.base.Controller`.
     """
 
     def __init__(self, params: Params, variant: str = "mpc-pid", *, delay_compensation: bool | None = None,
                  suppression: bool | None = None, relinearize: bool | None = None,
                  voltage_compensation: bool | None = None, terminal_cost: bool | None = None,
-                 input_delay_s: float = 0.0, label: str | None = None) -> None:
+                 input_delay_s: float = 0.0, label: str | None = None, relin_lift_coupling: bool = False) -> None:
         if variant not in VARIANTS:
             raise ConfigError(f"unknown MPC variant '{variant}' (known: {', '.join(VARIANTS)})")
         mp = params.mpc
@@ -64,6 +71,7 @@ class MpcPidController:
         self.delay_compensation = mp.delay_compensation if delay_compensation is None else bool(delay_compensation)
         self.suppression = mp.suppression if suppression is None else bool(suppression)
         self.relinearize = mp.relinearize if relinearize is None else bool(relinearize)
+        self.relin_lift_coupling = bool(relin_lift_coupling)
         self.voltage_compensation = (mp.voltage_compensation if voltage_compensation is None
                                      else bool(voltage_compensation))
         self.inner_rate_gains = params.pid.mpc_rate_gains if variant == "mpc-pid" else None
@@ -142,14 +150,18 @@ class MpcPidController:
         if self.relinearize:
             # linearised at the measured state with the thrust that holds altitude at this attitude; the input
             # reference is the thrust that holds it at the reference attitude (the steady state the MPC is
-            # asked to reach: with m g or the current attitude's thrust the Table III weights make the
-            # thrust deviation cost more than the attitude error and the step stalls)
+            # asked to reach; on the 30 deg step the altitude RMSE is 2.6 mm, against 14 mm with the current
+            # attitude's thrust and 83 mm with m g, which the Table III thrust weight pulls the plan towards)
             u_lin = np.array([self.u_hover[0] / max(math.cos(e0) * math.cos(e1), 0.5), 0.0, 0.0, 0.0])
             u_ref = np.array([self.u_hover[0] / max(math.cos(ref[1]) * math.cos(ref[2]), 0.5), 0.0, 0.0, 0.0])
             # Algorithm 2 line 5, Matrixinit(x, dt): one expm at the control period, composed exactly to the
-            # prediction step when that is a whole number of periods; the delay pieces reuse it
-            m_p = linearize(self.params, x, u_lin, self.period_s)
-            model = compose(m_p, self._n_comp) if self._n_comp else linearize(self.params, x, u_lin, self.step_s)
+            # prediction step when that is a whole number of periods; the delay pieces reuse it. Without
+            # relin_lift_coupling the z row drops dz''/d(phi, theta): with Table III weights (z 8100, angle 4,
+            # thrust 25) that derivative makes the attitude a far cheaper altitude actuator than thrust
+            lc = self.relin_lift_coupling
+            m_p = linearize(self.params, x, u_lin, self.period_s, lift_coupling=lc)
+            model = (compose(m_p, self._n_comp) if self._n_comp
+                     else linearize(self.params, x, u_lin, self.step_s, lift_coupling=lc))
             prop = SegmentPropagator(m_p.A_c, m_p.B_c, m_p.continuous_offset())
             prop.seed(self.period_s, (m_p.A, m_p.B, m_p.offset))
         else:

@@ -240,9 +240,11 @@ def _expm(a: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _nb_linearize(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx: float, jy: float, jz: float,
-                  dt_s: float, pade: np.ndarray, a_c: np.ndarray, b_c: np.ndarray, f0: np.ndarray) -> np.ndarray:
+                  dt_s: float, pade: np.ndarray, a_c: np.ndarray, b_c: np.ndarray, f0: np.ndarray,
+                  lift_coupling: bool) -> np.ndarray:
     """:func:`jacobians` and :func:`dynamics` (the same formulas) into ``a_c``, ``b_c``, ``f0`` and the
-    augmented ZOH exponential ``e^([A_c B_c f0; 0] dt)`` (13 x 13) returned, in one compiled call."""
+    augmented ZOH exponential ``e^([A_c B_c f0; 0] dt)`` (13 x 13) returned, in one compiled call.
+    ``lift_coupling=False`` zeroes ``dz''/dphi`` and ``dz''/dtheta`` (see :func:`linearize`)."""
     phi, th = x[1], x[2]
     p, q, r = x[5], x[6], x[7]
     sp, cp = math.sin(phi), math.cos(phi)
@@ -271,8 +273,9 @@ def _nb_linearize(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx:
     a_c[3, 2] = (q * sp + r * cp) * st * sec2
     a_c[3, 6] = sp / ct
     a_c[3, 7] = cp / ct
-    a_c[4, 1] = -u[0] / mass * ct * sp
-    a_c[4, 2] = -u[0] / mass * st * cp
+    if lift_coupling:
+        a_c[4, 1] = -u[0] / mass * ct * sp
+        a_c[4, 2] = -u[0] / mass * st * cp
     a_c[5, 6] = (jy - jz) * r / jx
     a_c[5, 7] = (jy - jz) * q / jx
     a_c[6, 5] = (jz - jx) * r / jy
@@ -347,8 +350,17 @@ class DiscreteModel:
         return self.f_lin - self.A_c @ self.x_lin - self.B_c @ self.u_lin
 
 
-def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s: float) -> DiscreteModel:
-    """Linearise eq. 14 at ``(x (8,), u (4,))`` and discretise it exactly (ZOH) over ``dt_s`` seconds."""
+def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s: float, *,
+              lift_coupling: bool = True) -> DiscreteModel:
+    """Linearise eq. 14 at ``(x (8,), u (4,))`` and discretise it exactly (ZOH) over ``dt_s`` seconds.
+
+    ``lift_coupling=False``: the z-acceleration row keeps the thrust's vertical effectiveness
+    ``cos(phi) cos(theta) / m`` of the linearisation point but drops its attitude derivatives
+    ``dz''/dphi = -(T/m) sin(phi) cos(theta)``, ``dz''/dtheta = -(T/m) sin(theta) cos(phi)`` ("frozen
+    tilt": the approximation the fixed hover model makes, whose coupling is zero at level). ``A_c``
+    and the discretisation are then those of this modified model; ``f_lin`` is unchanged (exact at
+    the point). Used by the re-linearised MPC (docs/paper-notes-mpc.md, Alg. 2 line 5).
+    """
     x = np.asarray(x, dtype=float).reshape(N_STATES)
     u = np.asarray(u, dtype=float).reshape(N_INPUTS)
     if not (np.isfinite(x).all() and np.isfinite(u).all()):
@@ -362,7 +374,7 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
     a_c, b_c, f0 = np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_INPUTS)), np.empty(N_STATES)
     # jacobians(), dynamics() and zoh() in one compiled call (the same formulas; tested against them)
     e = _nb_linearize(x, u, float(v.mass_kg), float(v.gravity_m_s2), float(jx), float(jy), float(jz), float(dt_s),
-                      _PADE13, a_c, b_c, f0)
+                      _PADE13, a_c, b_c, f0, bool(lift_coupling))
     n, m = N_STATES, N_INPUTS
     a, b, c = e[:n, :n], e[:n, n:n + m], e[:n, n + m].copy()
     return DiscreteModel(A=a, B=b, C=C_OUTPUT.copy(), c=c, dt_s=float(dt_s), x_lin=x.copy(), u_lin=u.copy(),
