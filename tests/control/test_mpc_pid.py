@@ -254,7 +254,7 @@ def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
 
 # ----- re-linearised mode (Algorithm 2 line 5): the lift-vs-attitude coupling ----------------------------------
 def test_relinearised_lift_coupling_makes_the_attitude_an_altitude_actuator():
-    """The mechanism behind the literal re-linearised model's bad closed loop (docs/paper-notes-mpc.md).
+    """The mechanism behind the literal re-linearised model's bad closed loop (docs/paper-notes.md).
 
     At roll 0.05 rad with a 10 deg reference the roll dynamics of the re-linearised and the hover model are the
     same; the first roll torque differs only through dz''/dphi = -(T/m) sin(phi) cos(theta): with it, the torque

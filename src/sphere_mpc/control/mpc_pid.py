@@ -10,7 +10,7 @@ Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
 4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
    the measured state (Algorithm 2 line 5) with its affine term; by default without the first-order
    lift-vs-attitude coupling of the z row (``relin_lift_coupling``: with Table III weights the MPC
-   otherwise uses the attitude as its altitude actuator; docs/paper-notes-mpc.md);
+   otherwise uses the attitude as its altitude actuator; docs/paper-notes.md);
 5. ``Tm`` (eq. 13, DESIGN.md reading): the MPC's torques become desired body rates as the rates the
    plan's inputs reach ``lookahead_steps`` prediction steps ahead through the model (the disturbance term
    excluded: rejecting the actual disturbance is the inner rate loop's job); the thrust
@@ -54,7 +54,7 @@ class MpcPidController:
     ``dz''/dphi, dz''/dtheta`` in the re-linearised model (the literal Jacobian of eq. 14). Default False:
     the thrust's vertical effectiveness is frozen at the linearisation point (as the fixed model's tilt
     compensation does); with the literal Jacobian and Table III weights the MPC rolls to regulate
-    altitude and the loop overshoots / limit-cycles (docs/paper-notes-mpc.md). Implements
+    altitude and the loop overshoots / limit-cycles (docs/paper-notes.md). Implements
     :class:`~sphere_mpc.control.base.Controller`.
     """
 

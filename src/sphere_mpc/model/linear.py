@@ -359,7 +359,7 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
     ``dz''/dphi = -(T/m) sin(phi) cos(theta)``, ``dz''/dtheta = -(T/m) sin(theta) cos(phi)`` ("frozen
     tilt": the approximation the fixed hover model makes, whose coupling is zero at level). ``A_c``
     and the discretisation are then those of this modified model; ``f_lin`` is unchanged (exact at
-    the point). Used by the re-linearised MPC (docs/paper-notes-mpc.md, Alg. 2 line 5).
+    the point). Used by the re-linearised MPC (docs/paper-notes.md, Alg. 2 line 5).
     """
     x = np.asarray(x, dtype=float).reshape(N_STATES)
     u = np.asarray(u, dtype=float).reshape(N_INPUTS)
