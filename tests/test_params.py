@@ -100,3 +100,21 @@ def test_triangle_inequality_checker_against_definition():
     assert inertia_triangle_violation((2.0, 1.0, 1.0)) is None  # flat plate limit: J_x = J_y + J_z
     assert "J_z" in inertia_triangle_violation((1.0, 1.0, 2.0 + 1e-6))
     assert math.isclose(8.810e-2 - (2.203e-2 + 4.227e-2), 0.0238, rel_tol=1e-9)
+
+
+def test_pid_tuned_set_changes_only_the_pid_gains_and_settles_faster():
+    from dataclasses import replace as dc_replace
+
+    from sphere_mpc.control import make_controller
+    from sphere_mpc.sim import Scenario, simulate
+
+    tuned, base = load_params("pid-tuned"), load_params()
+    assert tuned.name == "pid-tuned"
+    assert dc_replace(tuned, name=base.name, pid=base.pid) == base
+    assert tuned.pid.angle_gains != base.pid.angle_gains and tuned.pid.mpc_rate_gains == base.pid.mpc_rate_gains
+    sc = Scenario(kind="step", axis="pitch", duration_s=4.0)
+    m_tuned = simulate(tuned, make_controller("pid", tuned), sc).metrics()
+    m_base = simulate(base, make_controller("pid", base), sc).metrics()
+    assert m_tuned["settling_time_s"] is not None
+    assert m_base["settling_time_s"] is None or m_tuned["settling_time_s"] < m_base["settling_time_s"]
+    assert m_tuned["rmse_deg"] < m_base["rmse_deg"]

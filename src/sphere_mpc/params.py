@@ -1,8 +1,9 @@
 """Parameters: the paper's Table II / Table III defaults, the values it leaves out, loading and validation.
 
 Every value carries its unit in its name and, in the comment beside it, where it comes from.
-Two named sets ship (``NAMED_SETS``): ``paper-corrected`` (the default) and ``paper-table2``, which is
-Table II exactly as printed (its inertia violates the triangle inequality; see ``validate_inertia``).
+Named sets (``NAMED_SETS``): ``paper-corrected`` (the default), ``paper-table2``, which is Table II exactly
+as printed (its inertia violates the triangle inequality; see ``inertia_triangle_violation``), and
+``pid-tuned``: paper-corrected with the optimiser-tuned PID baseline of ``data/pid-tuned.toml``.
 
 A TOML file given with ``--params FILE`` overrides fields of a base set (key ``base``, default
 ``paper-corrected``), table by table::
@@ -393,7 +394,15 @@ def paper_table2() -> Params:
     return Params(name="paper-table2", vehicle=VehicleParams(inertia_kg_m2=(8.810e-2, 2.203e-2, 4.227e-2)))
 
 
-NAMED_SETS = {"paper-corrected": paper_corrected, "paper-table2": paper_table2}
+def pid_tuned() -> Params:
+    """paper-corrected with the optimiser-tuned PID gains shipped in ``data/pid-tuned.toml`` (see its header)."""
+    from importlib.resources import files
+
+    text = files("sphere_mpc").joinpath("data/pid-tuned.toml").read_text(encoding="utf-8")
+    return params_from_dict(tomllib.loads(text), "pid-tuned.toml")
+
+
+NAMED_SETS = {"paper-corrected": paper_corrected, "paper-table2": paper_table2, "pid-tuned": pid_tuned}
 DEFAULT_SET = "paper-corrected"
 
 
