@@ -306,8 +306,11 @@ def run_pipeline(
         "compensation and disturbance suppression.",
         "Simulation choices (see docs/paper-notes.md): latency sits on the link between the outer loop and the "
         "flight controller for every controller (one delay step = one 10 ms control period); Table IV scales the "
-        "simulated plant only; the MPC-PID's wall-clock solve deadline is lifted in every trial "
-        f"({SIM_OVERRIDES}) so that results do not depend on the machine's load.",
+        "simulated plant only; no trial has a wall-clock solve deadline (computation time is not part of a "
+        "simulation, so results do not depend on the machine's load: mpc.max_solve_time_s = "
+        f"{SIM_OVERRIDES['mpc']['max_solve_time_s']:g} s in every trial, whatever the parameter file says); "
+        "eq. 13's Tm takes the rate the MPC plan reaches mpc.lookahead_steps prediction steps ahead (default 2; "
+        "Fig. 5 also shows 1; the manifest has the value of this run).",
         *notes,
     ]
     report = Report(
