@@ -605,40 +605,50 @@ class LinearMPC:
             else:
                 f = t["Fx"] @ x + self._reference_term(t, ref, False) + t["Fd"] @ dist + t["f0"]
         a, bu, bl, sense = self._constraints(t, x, dist)
-        try:
-            key = "relin-generic" if relin else "fixed-generic"
-            solver = self._solvers.get(key)
-            if solver is None:
-                solver = daqp.Model()
-                flag, _ = solver.setup(t["H"], f, a, bu, bl, sense)
-                if flag < 0:
-                    return self._failed(f"solver setup failed ({flag})", t0)
-                solver.settings = {"iter_limit": self.iter_limit}
-                self._solvers[key] = solver
-            elif relin:
-                if a.shape[0]:
-                    solver.update(H=t["H"], f=f, A=a, bupper=bu, blower=bl)
-                else:
-                    solver.update(H=t["H"], f=f)
-            elif a.shape[0]:
-                solver.update(f=f, bupper=bu, blower=bl)
-            else:
-                solver.update(f=f)
-            w, fval, flag, info = solver.solve()
-        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
-            self._solvers.pop("relin-generic" if relin else "fixed-generic", None)
-            return self._failed(f"solver exception: {exc}", t0)
-        if flag not in _DAQP_OK or not np.all(np.isfinite(w)):
-            self._solvers.pop("relin-generic" if relin else "fixed-generic", None)  # cold start next time
-            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
-                                iterations=int(info.get("iterations", 0)))
-        w = np.asarray(w)
+        changed = {"f": f}
+        if relin:
+            changed["H"] = t["H"]
+        if a.shape[0]:  # state bounds move with the state (and their rows with the model when re-linearised)
+            changed.update(bupper=bu, blower=bl)
+            if relin:
+                changed["A"] = a
+        out = self._daqp("relin-generic" if relin else "fixed-generic",
+                         lambda m: m.setup(t["H"], f, a, bu, bl, sense), lambda m: m.update(**changed), t0)
+        if isinstance(out, MpcResult):
+            return out
+        w, fval, flag, info = out
         plan = (w.reshape(self.horizon, N_INPUTS)) @ self.M.T
         dstates = t["Sd"] @ dist
         states = (t["T"] @ x + t["S"] @ w + dstates + t["sc"]).reshape(self.horizon, N_STATES)
         return MpcResult(plan=plan, states=states, status=_DAQP_STATUS.get(flag, str(flag)), ok=True,
                          solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
                          cost=float(fval), disturbance_states=dstates.reshape(self.horizon, N_STATES))
+
+    def _daqp(self, key: str, setup, update, t0: float):
+        """Solve with the persistent DAQP model ``key``: ``setup(model)`` on first use (then warm-started by
+        ``update(model)`` every later cycle). Returns ``(x, fval, flag, info)``, or a failed MpcResult; a model
+        that failed is dropped so that the next cycle starts cold."""
+        solver = self._solvers.get(key)
+        try:
+            if solver is None:
+                solver = daqp.Model()
+                flag, _ = setup(solver)
+                if flag < 0:
+                    return self._failed(f"solver setup failed ({flag})", t0)
+                solver.settings = {"iter_limit": self.iter_limit}
+                self._solvers[key] = solver
+            else:
+                update(solver)
+            x, fval, flag, info = solver.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
+            self._solvers.pop(key, None)
+            return self._failed(f"solver exception: {exc}", t0)
+        x = np.asarray(x)
+        if flag not in _DAQP_OK or not math.isfinite(x.dot(x)):
+            self._solvers.pop(key, None)
+            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
+                                iterations=int(info.get("iterations", 0)))
+        return x, fval, flag, info
 
     def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
         """Fixed model, held reference, rotor bounds only: one product for f, then DAQP's update/solve."""
@@ -660,25 +670,12 @@ class LinearMPC:
             return self._failed("non-finite input", t0)
         f = self._g_stack.dot(z)
         self.counts["daqp"] += 1
-        solver = self._solvers.get("fixed")
-        try:
-            if solver is None:
-                solver = daqp.Model()
-                flag, _ = solver.setup(self._fixed["H"], f, self._a_empty, self._f_hi, self._f_lo, self._sense0)
-                if flag < 0:
-                    return self._failed(f"solver setup failed ({flag})", t0)
-                solver.settings = {"iter_limit": self.iter_limit}
-                self._solvers["fixed"] = solver
-            else:
-                solver.update(f=f)
-            w, fval, flag, info = solver.solve()
-        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
-            self._solvers.pop("fixed", None)
-            return self._failed(f"solver exception: {exc}", t0)
-        if (flag != 1 and flag != 2) or not math.isfinite(w.dot(w)):
-            self._solvers.pop("fixed", None)
-            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
-                                iterations=int(info.get("iterations", 0)))
+        out = self._daqp("fixed",
+                         lambda m: m.setup(self._fixed["H"], f, self._a_empty, self._f_hi, self._f_lo, self._sense0),
+                         lambda m: m.update(f=f), t0)
+        if isinstance(out, MpcResult):
+            return out
+        w, fval, flag, info = out
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("fixed", self, w, z))
 
@@ -742,25 +739,11 @@ class LinearMPC:
         a_v = np.ascontiguousarray(linv.T)  # w = L^-T v
         f_v = linv.dot(f)
         self.counts["daqp"] += 1
-        solver = self._solvers.get("relin")
-        try:
-            if solver is None:
-                solver = daqp.Model()
-                flag, _ = solver.setup(self._eye_nu, f_v, a_v, self._f_hi, self._f_lo, self._sense0)
-                if flag < 0:
-                    return self._failed(f"solver setup failed ({flag})", t0)
-                solver.settings = {"iter_limit": self.iter_limit}
-                self._solvers["relin"] = solver
-            else:
-                solver.update(A=a_v, f=f_v)
-            v, fval, flag, info = solver.solve()
-        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
-            self._solvers.pop("relin", None)
-            return self._failed(f"solver exception: {exc}", t0)
-        if (flag != 1 and flag != 2) or not math.isfinite(v.dot(v)):
-            self._solvers.pop("relin", None)
-            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
-                                iterations=int(info.get("iterations", 0)))
+        out = self._daqp("relin", lambda m: m.setup(self._eye_nu, f_v, a_v, self._f_hi, self._f_lo, self._sense0),
+                         lambda m: m.update(A=a_v, f=f_v), t0)
+        if isinstance(out, MpcResult):
+            return out
+        v, fval, flag, info = out
         w = a_v.dot(v)
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("rollout", self, w, *src_tail))
