@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	tools/build-daqp-for-host $(BIN)/python
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
