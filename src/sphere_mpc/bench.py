@@ -19,6 +19,10 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
                    solver considered; DAQP was chosen by this measurement.
 ``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
 ``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
+
+``machine.daqp_build`` says which DAQP binary ran: ``make`` rebuilds it from source for x86-64-v3 (AVX2,
+FMA) when the CPU has it (``tools/build-daqp-for-host``), 1.6x faster per active-set iteration than
+PyPI's baseline-x86-64 wheel; ``pip install`` alone keeps the generic wheel.
 """
 
 from __future__ import annotations
@@ -260,7 +264,22 @@ def _machine() -> dict:
     except OSError:
         load = None
     return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
-            "cpu_count": os.cpu_count(), "load_average_1_5_15min": load, "versions": versions}
+            "cpu_count": os.cpu_count(), "load_average_1_5_15min": load, "versions": versions,
+            "daqp_build": daqp_build()}
+
+
+def daqp_build(path: str | None = None) -> str:
+    """``"x86-64-v3"`` when the DAQP extension was compiled with ``-march=x86-64-v3`` (the flags are recorded
+    in the binary by ``-frecord-gcc-switches``, see tools/build-daqp-for-host), else ``"generic"``."""
+    if path is None:
+        import daqp
+
+        path = daqp.__file__
+    try:
+        with open(path, "rb") as fh:
+            return "x86-64-v3" if b"-march=x86-64-v3" in fh.read() else "generic"
+    except OSError:
+        return "unknown"
 
 
 def _us(a: np.ndarray) -> tuple[float, float]:
@@ -359,7 +378,8 @@ def main(args) -> int:
                                   f"x{res['speedup_vs_cvxpy_daqp_every_cycle']:.0f})"),
             ("cycles with active rotor limits", f"{100 * res['qp_constrained_fraction']:.0f} %"),
             ("simulation RTF, PID / MPC-PID", f"{res['sim_pid_rtf']:.0f}x / {res['sim_mpc_pid_rtf']:.0f}x"),
-            ("machine", f"{res['machine']['cpu']}, load average {res['machine']['load_average_at_start']}")]
+            ("machine", f"{res['machine']['cpu']}, load average {res['machine']['load_average_at_start']}"),
+            ("DAQP build", res["machine"]["daqp_build"])]
     width = max(len(r[0]) for r in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}", file=sys.stdout)
