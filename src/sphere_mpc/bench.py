@@ -20,6 +20,13 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
 ``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
 ``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
 
+Statistics. Each step is timed in 7 passes over the same states (re-linearised: 3), the controllers'
+passes alternating round by round. ``*_us_median`` and ``*_us_p99`` are over the states
+of each state's median over its passes: the cost distribution over states, with bursts of load from other
+processes (on this 2-core VM up to ~0.6 s long, making one pass up to 1.7x slower) rejected. The same over
+every sample pooled is reported beside them (``*_pooled``); on a quiet machine the two agree within a few
+percent.
+
 ``machine.daqp_build`` says which DAQP binary ran: ``make`` rebuilds it from source for x86-64-v3 (AVX2,
 FMA) when the CPU has it (``tools/build-daqp-for-host``), 1.6x faster per active-set iteration than
 PyPI's baseline-x86-64 wheel; ``pip install`` alone keeps the generic wheel.
@@ -109,16 +116,37 @@ def _perturbed(calls, rng: np.random.Generator) -> list[tuple[float, Measurement
     return out
 
 
-def _time_steps(ctrl: MpcPidController, calls, repeats: int) -> np.ndarray:
-    times = []
-    for _ in range(repeats):
-        ctrl.reset()
-        ctrl.set_input_delay(LATENCY_S)
-        for t, m, ref in calls:
-            t0 = time.perf_counter()
-            ctrl.update(t, m, ref)
-            times.append(time.perf_counter() - t0)
-    return np.asarray(times)
+def _time_pass(ctrl: MpcPidController, calls) -> np.ndarray:
+    """Wall time of each step of one pass over ``calls`` from a reset controller (s)."""
+    times = np.empty(len(calls))
+    ctrl.reset()
+    ctrl.set_input_delay(LATENCY_S)
+    for i, (t, m, ref) in enumerate(calls):
+        t0 = time.perf_counter()
+        ctrl.update(t, m, ref)
+        times[i] = time.perf_counter() - t0
+    return times
+
+
+def _time_interleaved(ctrls: dict[str, tuple[MpcPidController, int]], calls, rounds: int) -> dict[str, np.ndarray]:
+    """Per controller, ``(passes, states)`` step times; the passes of all controllers alternate round by round
+    (a round is ~0.1 s), so that a burst of load from other processes falls on few of a state's passes and the
+    per-state median rejects it. (No sleep between rounds: measured, the first steps after a 0.1 s sleep run
+    cold and raised the p99 by ~7 us.)"""
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ctrls}
+    for r in range(rounds):
+        for name, (ctrl, passes) in ctrls.items():
+            if r < passes:
+                out[name].append(_time_pass(ctrl, calls))
+    return {k: np.vstack(v) for k, v in out.items()}
+
+
+def _per_state_us(t: np.ndarray) -> tuple[float, float, float, float]:
+    """``(median, p99)`` over states of each state's median over its passes, then the same pooled over every
+    sample (us)."""
+    per_state = np.median(t, axis=0)
+    return (float(np.median(per_state) * 1e6), float(np.percentile(per_state, 99) * 1e6),
+            float(np.median(t) * 1e6), float(np.percentile(t, 99) * 1e6))
 
 
 def _qp_instances(params: Params, calls):
@@ -295,19 +323,19 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     limit_blas_threads(1)
     params = load_params() if params is None else params
     n_per_run = 60 if quick else 150
-    repeats = 1 if quick else 5
+    repeats = 1 if quick else 7
     rng = np.random.default_rng(0)
     calls = _closed_loop_inputs(params, n_per_run)
     calls = calls + _perturbed(calls, rng)
     fixed = MpcPidController(params)
-    t_fixed = _time_steps(fixed, calls, repeats)
-    n_shortcut = fixed.mpc.counts["shortcut"]
-    n_daqp = fixed.mpc.counts["daqp"]
     daqp_every = MpcPidController(params)
     daqp_every.mpc.unconstrained_shortcut = False
-    t_daqp = _time_steps(daqp_every, calls, repeats)
     relin = MpcPidController(params, relinearize=True)
-    t_relin = _time_steps(relin, calls, 1 if quick else 2)
+    passes = _time_interleaved({"fixed": (fixed, repeats), "daqp": (daqp_every, repeats),
+                                "relin": (relin, 1 if quick else 3)}, calls, repeats)
+    t_fixed, t_daqp, t_relin = passes["fixed"], passes["daqp"], passes["relin"]
+    n_shortcut = fixed.mpc.counts["shortcut"]
+    n_daqp = fixed.mpc.counts["daqp"]
     mpc, instances = _qp_instances(params, calls)
     inst = instances[: (40 if quick else len(instances))]
     with _quiet_stdout():
@@ -316,11 +344,15 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     t_cf = _closed_form_times(mpc, instances, repeats)
     sim_s = 2.0 if quick else 10.0
     out: dict = {}
-    out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"] = _us(t_fixed)
-    out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"] = _us(t_daqp)
+    # per state: the median of its passes (other processes' interference rejected); pooled: every sample
+    (out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"], out["mpc_fixed_us_median_pooled"],
+     out["mpc_fixed_us_p99_pooled"]) = _per_state_us(t_fixed)
+    (out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"], out["mpc_fixed_daqp_us_median_pooled"],
+     out["mpc_fixed_daqp_us_p99_pooled"]) = _per_state_us(t_daqp)
     # the QP alone (LinearMPC.solve: f, unconstrained check or DAQP, result) inside those steps
     out["mpc_fixed_qp_us_median"], out["mpc_fixed_qp_us_p99"] = _us(np.array([i[4] for i in instances]))
-    out["mpc_relin_us_median"], out["mpc_relin_us_p99"] = _us(t_relin)
+    (out["mpc_relin_us_median"], out["mpc_relin_us_p99"], out["mpc_relin_us_median_pooled"],
+     out["mpc_relin_us_p99_pooled"]) = _per_state_us(t_relin)
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
     # the same reference at OSQP's default tolerances: a lower bound on what CVXPY costs, stated beside it
     with _quiet_stdout():
@@ -331,9 +363,10 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["osqp_direct_us_median"], out["osqp_direct_us_p99"] = _us(t_osqp)
     out["osqp_direct_max_plan_diff"] = osqp_diff
     n_cl = len(calls) // 2  # first half: closed-loop inputs, second half: perturbed
-    per = t_fixed.reshape(repeats, len(calls))
-    out["mpc_fixed_closed_loop_us_median"] = float(np.median(per[:, :n_cl]) * 1e6)
-    out["mpc_fixed_perturbed_us_median"] = float(np.median(per[:, n_cl:]) * 1e6)
+    per_state = np.median(t_fixed, axis=0)
+    out["mpc_fixed_closed_loop_us_median"] = float(np.median(per_state[:n_cl]) * 1e6)
+    out["mpc_fixed_perturbed_us_median"] = float(np.median(per_state[n_cl:]) * 1e6)
+    out["timing_passes"] = {"fixed": int(t_fixed.shape[0]), "relin": int(t_relin.shape[0])}
     out["closed_form_us_median"], _ = _us(t_cf)
     out["speedup_vs_cvxpy"] = out["cvxpy_us_median"] / out["mpc_fixed_us_median"]
     out["speedup_vs_cvxpy_daqp_every_cycle"] = out["cvxpy_us_median"] / out["mpc_fixed_daqp_us_median"]
