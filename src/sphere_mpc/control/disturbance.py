@@ -16,11 +16,56 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ..errors import ConfigError
 
 N_CHANNELS = 4  # z_dot, p, q, r
+
+#: Flags returned by :func:`_nb_detect`.
+DETECT_ACTIVE = 1  # some estimate is non-zero after the update
+DETECT_FIRED = 2  # some channel fired this cycle
+
+
+@numba.njit(cache=True)
+def _nb_detect(res: np.ndarray, estimate: np.ndarray, fired: np.ndarray, threshold: float, decay: float,
+               active: bool) -> int:
+    """One detector update in place (``estimate`` (4,), ``fired`` (4,) bool); returns DETECT_* flags.
+
+    A channel whose residual exceeds ``threshold`` in magnitude takes the residual as its estimate; the others
+    decay by ``decay``. All quiet: the estimate decays and is zeroed below 1e-12. A non-finite residual never
+    fires (its channel only decays). Compiled: the controller's fixed-model step calls it inside its one
+    kernel (``mpc._nb_fixed_step_detect``), :meth:`DisturbanceDetector.update` calls the same function.
+    """
+    quiet = True
+    for i in range(4):
+        if not abs(res[i]) <= threshold:  # NaN: not quiet, handled below (never fires)
+            quiet = False
+    if quiet:
+        if not active:
+            return 0
+        big = 0.0
+        for i in range(4):
+            fired[i] = False
+            estimate[i] *= decay
+            big = max(big, abs(estimate[i]))
+        if big < 1e-12:
+            for i in range(4):
+                estimate[i] = 0.0
+            return 0
+        return DETECT_ACTIVE
+    any_fire = False
+    for i in range(4):
+        r = res[i]
+        f = math.isfinite(r) and abs(r) > threshold
+        fired[i] = f
+        if f:
+            estimate[i] = r
+            any_fire = True
+        else:
+            estimate[i] *= decay
+    return DETECT_ACTIVE | (DETECT_FIRED if any_fire else 0)
 
 
 class DisturbanceDetector:
@@ -69,25 +114,14 @@ class DisturbanceDetector:
         if not self.enabled:
             return np.zeros(N_CHANNELS)
         res = np.asarray(residual, dtype=float)
-        th = self.threshold
-        r0, r1, r2, r3 = res.tolist()  # plain floats: this runs every control cycle
-        if abs(r0) <= th and abs(r1) <= th and abs(r2) <= th and abs(r3) <= th:  # quiet (NaN: handled below)
-            if self.active:
-                self.fired = np.zeros(N_CHANNELS, dtype=bool)
-                self.estimate *= self.decay
-                if float(np.abs(self.estimate).max()) < 1e-12:
-                    self.estimate[:] = 0.0
-                    self.active = False
-            return self.estimate.copy()
-        dec = self.decay
-        fire = [math.isfinite(r) and abs(r) > th for r in (r0, r1, r2, r3)]
-        self.fired = np.array(fire)
-        if any(fire):
-            self.fire_count += 1
-        self.estimate = np.array([r if f else e * dec for r, f, e in zip((r0, r1, r2, r3), fire,
-                                                                          self.estimate.tolist(), strict=True)])
-        self.active = True
+        self.note(_nb_detect(res, self.estimate, self.fired, self.threshold, self.decay, self.active))
         return self.estimate.copy()
+
+    def note(self, flags: int) -> None:
+        """Book the DETECT_* flags of an update done in place by :func:`_nb_detect` (also from a fused kernel)."""
+        self.active = bool(flags & DETECT_ACTIVE)
+        if flags & DETECT_FIRED:
+            self.fire_count += 1
 
     def prediction_term(self, cycles_per_step: float) -> np.ndarray:
         """``Dvalue * d`` per prediction step (the estimate scaled from control cycles to steps), (4,).

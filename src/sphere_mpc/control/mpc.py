@@ -697,11 +697,21 @@ class LinearMPC:
         pz, pw = self._input_rate_blocks(k)
         flag = _nb_fixed_step(pieces, x, ubuf, row0, self._k_stack, ref, self._zero_d if dist is None else dist,
                               self._lo_scalar, self._hi_scalar, pz, pw, x0, z, w, ur)
+        res = self.finish_fixed_step(flag, z, w, t0)
+        return x0, res, (ur if flag == 1 and self.unconstrained_shortcut else None)
+
+    def fixed_step_terms(self, k: int) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
+        """``(K, lo, hi, P_z, P_w)``: the constant inputs of ``_nb_fixed_step`` (for a caller's fused kernel)."""
+        pz, pw = self._input_rate_blocks(k)
+        return self._k_stack, self._lo_scalar, self._hi_scalar, pz, pw
+
+    def finish_fixed_step(self, flag: int, z: np.ndarray, w: np.ndarray, t0: float) -> MpcResult:
+        """The result of a ``_nb_fixed_step`` call that returned ``flag`` for ``z = [x0; r; d; 1]``: the
+        unconstrained minimiser ``w`` (flag 1 or 2 with the shortcut on), else DAQP's solve."""
         if flag == 0 or not self.unconstrained_shortcut:
-            return x0, self._solve_fixed_daqp(z, t0), None
+            return self._solve_fixed_daqp(z, t0)
         self.counts["shortcut"] += 1
-        res = MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
-        return x0, res, (ur if flag == 1 else None)
+        return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
 
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:

@@ -31,18 +31,86 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 
 from ..errors import ConfigError
 from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
 from .base import Command, CommandMode, ControllerStats, Measurement
-from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator
-from .disturbance import DisturbanceDetector
-from .mpc import LinearMPC, MpcResult, limit_blas_threads
+from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator, _nb_propagate
+from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect
+from .mpc import LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
 from .pid import wrap_angle
 
 VARIANTS = ("mpc-pid", "mpc")
+
+
+@numba.njit(cache=True)
+def _nb_command(u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray, tilt: bool, thrust_lo: float,
+                thrust_hi: float, limits: np.ndarray, rates_mode: bool, out: np.ndarray) -> None:
+    """``out = [thrust N, setpoint (3)]`` from a finite wrench ``u0`` and Tm's ``rates``: thrust tilt-compensated
+    ``1 / max(cos phi cos theta, 0.5)`` at ``x_at`` (skipped when that is not finite), clamped to the rotors'
+    total; setpoint = rates (``rates_mode``) or torques, each clamped to ``limits``."""
+    thrust = u0[0]
+    if tilt:
+        c = math.cos(x_at[1]) * math.cos(x_at[2])
+        if c < 0.5:
+            c = 0.5
+        thrust = u0[0] / c  # c NaN: thrust NaN, compensation skipped below
+        if not math.isfinite(thrust):
+            thrust = u0[0]
+    out[0] = min(max(thrust, thrust_lo), thrust_hi)
+    for i in range(3):
+        v = rates[i] if rates_mode else u0[1 + i]
+        out[1 + i] = min(max(v, -limits[i]), limits[i])
+
+
+@numba.njit(cache=True)
+def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: np.ndarray, estimate: np.ndarray,
+                   fired: np.ndarray, threshold: float, decay: float, active: bool, dist_scale: float,
+                   pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k_stack: np.ndarray,
+                   ref: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, cmd_terms: np.ndarray,
+                   rates_mode: bool, d: np.ndarray, x0: np.ndarray, z: np.ndarray, w: np.ndarray, ur: np.ndarray,
+                   cmd: np.ndarray) -> int:
+    """The fixed-model outer cycle in one compiled call: Algorithm 2's detector on the residual of the one-step
+    prediction from ``prev_x`` (``detect``), the disturbance term ``d = Dvalue * (step / period) * estimate``,
+    then :func:`.mpc._nb_fixed_step` and, when its minimiser is optimal and finite, the command
+    (:func:`_nb_command`; ``cmd_terms = [tilt, thrust_lo, thrust_hi, limit x3]``). Returns
+    ``fixed_step_flag | detector_flags << 2``. The same numbers as the separate steps (tested)."""
+    dflags = DETECT_ACTIVE if active else 0
+    if detect:
+        xp = np.empty(x.shape[0])
+        _nb_propagate(det_pieces, prev_x, ubuf, det_row0, xp)
+        res = np.empty(4)
+        for i in range(4):
+            res[i] = x[4 + i] - xp[4 + i]
+        dflags = _nb_detect(res, estimate, fired, threshold, decay, active)
+    for i in range(4):
+        d[i] = dist_scale * estimate[i] if dflags & DETECT_ACTIVE else 0.0
+    flag = _nb_fixed_step(pieces, x, ubuf, row0, k_stack, ref, d, lo, hi, pz, pw, x0, z, w, ur)
+    if flag == 1:
+        _nb_command(ur[:4], ur[4:], x0, cmd_terms[0] != 0.0, cmd_terms[1], cmd_terms[2], cmd_terms[3:6],
+                    rates_mode, cmd)
+    return flag | (dflags << 2)
+
+
+_WARM = [False]
+
+
+def _warm_up_kernels(mpc: LinearMPC) -> None:
+    """Compile (or load from numba's cache) this module's kernels once, so no control cycle pays for it."""
+    if _WARM[0]:
+        return
+    n = N_STATES
+    k_stack, lo, hi, pz, pw = mpc.fixed_step_terms(0)
+    ub = np.zeros((2, 4))
+    terms = np.array([1.0, 0.0, 1.0, 1.0, 1.0, 1.0])
+    _nb_outer_step(True, _NO_PIECES, 0, np.zeros(n), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False, 1.0,
+                   _NO_PIECES, np.zeros(n), ub, 0, k_stack, np.zeros(4), lo, hi, pz, pw, terms, True, np.empty(4),
+                   np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4))
+    _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), True, 0.0, 1.0, terms[3:6], True, np.empty(4))
+    _WARM[0] = True
 
 
 class MpcPidController:
@@ -97,7 +165,13 @@ class MpcPidController:
         self._tilt = bool(params.pid.tilt_compensation)
         self._thrust_lo, self._thrust_hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
         self._rate_lim = float(params.pid.rate_limit_rad_s)
+        self._cycles_per_step = self.step_s / self.period_s
+        # _nb_command's [tilt compensation, thrust limits, setpoint limits]; tilt only with the level (fixed) model
+        lims = (self._rate_lim,) * 3 if self.mode is CommandMode.RATES else self._torque_limit
+        self._cmd_terms = np.array([float(self._tilt and not self.relinearize), self._thrust_lo, self._thrust_hi,
+                                    *lims])
         self.stats = ControllerStats()
+        _warm_up_kernels(self.mpc)
         self.input_delay_s = 0.0
         self.set_input_delay(input_delay_s)  # from configuration; set_input_delay() overrides (measured)
         self.reset()
@@ -166,48 +240,70 @@ class MpcPidController:
             prop.seed(self.period_s, (m_p.A, m_p.B, m_p.offset))
         else:
             prop = self._hover_prop
-        # Algorithm 2: residual of the one-step prediction on [z_dot, p, q, r]
-        if self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t:
-            xp = self.predictor.predict(prop, self._prev_x, self._prev_t, t_meas)
-            self.detector.update(x[4:8] - xp[4:8])
-        if self.detector.active:
-            dist = self.detector.prediction_term(self.step_s / self.period_s)
-            self.last_disturbance = dist
-        else:
-            dist = None  # no disturbance term: the plain QP
-            self.last_disturbance = self._zero4
-        self._prev_x, self._prev_t = x, t_meas
-        res = ur = None
         mpc = self.mpc
+        detect = self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t
+        res = ur = cmd = None
         if (model is None and type(mpc) is LinearMPC and mpc._fast and "solve" not in mpc.__dict__
                 and "predict" not in vars(self.predictor)):
-            # fixed model: delay prediction, unconstrained shortcut and Tm in one compiled call (DAQP when a rotor
-            # bound is violated); the same numbers as the steps below (tested)
+            # fixed model: detector, delay prediction, unconstrained shortcut, Tm and the command in one compiled
+            # call (DAQP when a rotor bound is violated); the same numbers as the separate steps below (tested)
+            pred = self.predictor
+            det = self.detector
+            if detect:
+                dpieces, drow0 = pred.window(prop, self._prev_t, t_meas)
+                prev_x = self._prev_x
+            else:
+                dpieces, drow0, prev_x = _NO_PIECES, 0, x
             if self.delay_compensation:
-                pieces, row0 = self.predictor.window(prop, t_meas, t_s + self.input_delay_s)
+                pieces, row0 = pred.window(prop, t_meas, t_s + self.input_delay_s)
             else:
                 pieces, row0 = _NO_PIECES, 0
-            x0, res, ur = self.mpc.fixed_step(pieces, x, self.predictor._ub, row0, ref, dist, self.lookahead - 1)
+            k_stack, lo, hi, pz, pw = mpc.fixed_step_terms(self.lookahead - 1)
+            d, x0, z, w, ur, cmd = (np.empty(4), np.empty(N_STATES), np.empty(17), np.empty(mpc._nu), np.empty(7),
+                                    np.empty(4))
+            flags = _nb_outer_step(detect, dpieces, drow0, prev_x, det.estimate, det.fired, det.threshold, det.decay,
+                                   det.active, det.gain * self._cycles_per_step, pieces, x, pred._ub, row0, k_stack,
+                                   ref, lo, hi, pz, pw, self._cmd_terms, self.mode is CommandMode.RATES, d, x0, z, w,
+                                   ur, cmd)
+            flag = flags & 3
+            if detect:
+                det.note(flags >> 2)
+            self.last_disturbance = d if det.active else self._zero4
+            res = mpc.finish_fixed_step(flag, z, w, t0)
+            if not (flag == 1 and mpc.unconstrained_shortcut):
+                ur = cmd = None
         else:
+            # Algorithm 2: residual of the one-step prediction on [z_dot, p, q, r]
+            if detect:
+                xp = self.predictor.predict(prop, self._prev_x, self._prev_t, t_meas)
+                self.detector.update(x[4:8] - xp[4:8])
+            if self.detector.active:
+                dist = self.detector.prediction_term(self._cycles_per_step)
+                self.last_disturbance = dist
+            else:
+                dist = None  # no disturbance term: the plain QP
+                self.last_disturbance = self._zero4
             # eq. 8-11: state when the new command takes effect
             if self.delay_compensation:
                 x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
             else:
                 x0 = x
-        if res is None:
             res = self.mpc.solve(x0, ref, disturbance=dist, model=model, u_ref=u_ref)
+        self._prev_x, self._prev_t = x, t_meas
         step_time = time.perf_counter() - t0
         deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
         if res.ok and deadline is not None and step_time > deadline:
             res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
                             f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
-            ur = None
+            ur = cmd = None
         if ur is not None:  # fast path: the plan is fine and its first input and Tm rates are finite
             self._plan, self._plan_t = res, t_s
-            u0, rates = ur[:4], ur[4:]
+            u0 = ur[:4]
+            cmd = (Command(self.mode, cmd[1:], float(cmd[0])) if cmd is not None
+                   else self._command(u0, ur[4:], x0))
         else:
             u0, rates = self._choose(t_s, res)
-        cmd = self._command(u0, rates, x0)
+            cmd = self._command(u0, rates, x0)
         self.predictor.record(t_s, u0)
         self.predictor.prune(t_s)
         self.stats.solve_times_s.append(time.perf_counter() - t0)
@@ -247,22 +343,13 @@ class MpcPidController:
         return res.rates_at(k, include_disturbance=False)
 
     def _command(self, u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray) -> Command:
-        """Build an in-limit command from the chosen (finite) wrench and rates."""
-        thrust = u0_t = float(u0[0])
-        if not self.relinearize and self._tilt:
-            # tilt compensation (the level model's thrust is the vertical component), as control.pid does
-            _, a1, a2 = x_at[:3].tolist()
-            thrust /= max(math.cos(a1) * math.cos(a2), 0.5)
-            if not math.isfinite(thrust):  # a non-finite predicted attitude: no tilt compensation
-                thrust = u0_t
-        thrust = min(max(thrust, self._thrust_lo), self._thrust_hi)
-        if self.mode is CommandMode.RATES:
-            lim = self._rate_lim
-            r0, r1, r2 = rates.tolist()
-            sp = np.array([min(max(r0, -lim), lim), min(max(r1, -lim), lim), min(max(r2, -lim), lim)])
-        else:
-            sp = np.array([min(max(float(v), -lim), lim) for v, lim in zip(u0[1:4], self._torque_limit, strict=True)])
-        return Command(self.mode, sp, thrust)
+        """Build an in-limit command from the chosen (finite) wrench and rates (:func:`_nb_command`: tilt
+        compensation with the fixed level model, whose thrust is the vertical component, as control.pid does)."""
+        out = np.empty(4)
+        t = self._cmd_terms
+        _nb_command(np.asarray(u0, dtype=float), np.asarray(rates, dtype=float), np.asarray(x_at, dtype=float),
+                    t[0] != 0.0, t[1], t[2], t[3:6], self.mode is CommandMode.RATES, out)
+        return Command(self.mode, out[1:], float(out[0]))
 
     def _hover_command(self) -> Command:
         return Command(self.mode, np.zeros(3), float(self.params.vehicle.hover_thrust_n))
