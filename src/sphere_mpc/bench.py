@@ -20,8 +20,9 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
 ``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
 ``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
 
-Statistics. Each step is timed in 7 passes over the same states (re-linearised: 3), the controllers'
-passes alternating round by round. ``*_us_median`` and ``*_us_p99`` are over the states
+Statistics. The run is 7 rounds; each round times one pass of every controller over the same states
+(re-linearised: the first 3 rounds), a seventh of the reference QPs, the closed form and one simulation of
+each kind, so every quantity is sampled across the whole run. ``*_us_median`` and ``*_us_p99`` are over the states
 of each state's median over its passes: the cost distribution over states, with bursts of load from other
 processes (on this 2-core VM up to ~0.6 s long, making one pass up to 1.7x slower) rejected. The same over
 every sample pooled is reported beside them (``*_pooled``); on a quiet machine the two agree within a few
@@ -128,19 +129,6 @@ def _time_pass(ctrl: MpcPidController, calls) -> np.ndarray:
     return times
 
 
-def _time_interleaved(ctrls: dict[str, tuple[MpcPidController, int]], calls, rounds: int) -> dict[str, np.ndarray]:
-    """Per controller, ``(passes, states)`` step times; the passes of all controllers alternate round by round
-    (a round is ~0.1 s), so that a burst of load from other processes falls on few of a state's passes and the
-    per-state median rejects it. (No sleep between rounds: measured, the first steps after a 0.1 s sleep run
-    cold and raised the p99 by ~7 us.)"""
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ctrls}
-    for r in range(rounds):
-        for name, (ctrl, passes) in ctrls.items():
-            if r < passes:
-                out[name].append(_time_pass(ctrl, calls))
-    return {k: np.vstack(v) for k, v in out.items()}
-
-
 def _per_state_us(t: np.ndarray) -> tuple[float, float, float, float]:
     """``(median, p99)`` over states of each state's median over its passes, then the same pooled over every
     sample (us)."""
@@ -169,34 +157,40 @@ def _qp_instances(params: Params, calls):
     return ctrl.mpc, captured
 
 
-def _cvxpy_times(mpc, instances, repeats: int, tight: bool = True) -> tuple[np.ndarray, float]:
-    """CVXPY + OSQP on the captured QPs. ``tight``: solved to the accuracy DAQP gives (eps 1e-7, polished);
-    otherwise OSQP's defaults (eps 1e-3: faster, but plans differ from the optimum by ~1e-2 N)."""
-    import cvxpy as cp
+class _CvxpyQP:
+    """CVXPY + OSQP on the captured QPs, compiled once with a ``cp.Parameter``. ``tight``: solved to the
+    accuracy DAQP gives (eps 1e-7, polished); otherwise OSQP's defaults (eps 1e-3: faster, but plans differ
+    from the optimum by ~1e-2 N)."""
 
-    g = mpc._g_stack  # f = G [x; r; d; 1]
-    h = mpc._fixed["H"]
-    nu = h.shape[0]
-    lh = np.linalg.cholesky(h)
-    w = cp.Variable(nu)
-    zpar = cp.Parameter(g.shape[1])
-    # 0.5 w'Hw + f'w with H = L L'
-    prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(lh.T @ w) + (g @ zpar) @ w),
-                      [w >= mpc._f_lo, w <= mpc._f_hi])
-    times, diffs = [], []
-    for rep in range(repeats):
+    def __init__(self, mpc, tight: bool = True) -> None:
+        import cvxpy as cp
+
+        self.cp, self.mpc, self.tight = cp, mpc, tight
+        g = mpc._g_stack  # f = G [x; r; d; 1]
+        h = mpc._fixed["H"]
+        lh = np.linalg.cholesky(h)
+        self.w = cp.Variable(h.shape[0])
+        self.zpar = cp.Parameter(g.shape[1])
+        # 0.5 w'Hw + f'w with H = L L'
+        self.prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(lh.T @ self.w) + (g @ self.zpar) @ self.w),
+                               [self.w >= mpc._f_lo, self.w <= mpc._f_hi])
+
+    def time(self, instances) -> tuple[list[float], list[float]]:
+        """Wall time of each solve and each plan's largest difference from DAQP's (N)."""
+        cp, w = self.cp, self.w
+        times, diffs = [], []
         for x, ref, d, plan, _ in instances:
-            zpar.value = np.concatenate([x, ref, d, [1.0]])
+            self.zpar.value = np.concatenate([x, ref, d, [1.0]])
             t0 = time.perf_counter()
-            if tight:
-                prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000,
-                           polishing=True)
+            if self.tight:
+                self.prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000,
+                                polishing=True)
             else:
-                prob.solve(solver=cp.OSQP, warm_start=True)
+                self.prob.solve(solver=cp.OSQP, warm_start=True)
             times.append(time.perf_counter() - t0)
-            if rep == 0 and plan is not None and w.value is not None:
-                diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ mpc.M.T - plan))))
-    return np.asarray(times), (max(diffs) if diffs else math.nan)
+            if plan is not None and w.value is not None:
+                diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ self.mpc.M.T - plan))))
+        return times, diffs
 
 
 @contextlib.contextmanager
@@ -219,27 +213,32 @@ def _quiet_stdout():
         os.close(devnull)
 
 
-def _osqp_direct_times(mpc, instances, repeats: int) -> tuple[np.ndarray, float]:
+class _OsqpQP:
     """The same QP straight through OSQP's own interface (set up once, q updated, warm-started)."""
-    import osqp
-    import scipy.sparse as sp
 
-    h = sp.csc_matrix(np.triu(mpc._fixed["H"]))
-    nu = h.shape[0]
-    solver = osqp.OSQP()
-    solver.setup(P=h, q=np.zeros(nu), A=sp.identity(nu, format="csc"), l=mpc._f_lo, u=mpc._f_hi,
-                 verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True, max_iter=20000)
-    times, diffs = [], []
-    for rep in range(repeats):
+    def __init__(self, mpc) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        self.mpc = mpc
+        h = sp.csc_matrix(np.triu(mpc._fixed["H"]))
+        nu = h.shape[0]
+        self.solver = osqp.OSQP()
+        self.solver.setup(P=h, q=np.zeros(nu), A=sp.identity(nu, format="csc"), l=mpc._f_lo, u=mpc._f_hi,
+                          verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True,
+                          max_iter=20000)
+
+    def time(self, instances) -> tuple[list[float], list[float]]:
+        times, diffs = [], []
         for x, ref, d, plan, _ in instances:
-            q = mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
+            q = self.mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
             t0 = time.perf_counter()
-            solver.update(q=q)
-            res = solver.solve(raise_error=False)
+            self.solver.update(q=q)
+            res = self.solver.solve(raise_error=False)
             times.append(time.perf_counter() - t0)
-            if rep == 0 and plan is not None and res.x is not None:
-                diffs.append(float(np.max(np.abs(res.x.reshape(-1, 4) @ mpc.M.T - plan))))
-    return np.asarray(times), (max(diffs) if diffs else math.nan)
+            if plan is not None and res.x is not None:
+                diffs.append(float(np.max(np.abs(res.x.reshape(-1, 4) @ self.mpc.M.T - plan))))
+        return times, diffs
 
 
 def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
@@ -255,14 +254,20 @@ def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
     return np.asarray(times)
 
 
-def _sim_rtf(params: Params, controller: str, duration_s: float) -> float:
-    from .control import make_controller
-    from .sim import Scenario, simulate
+class _SimRun:
+    """A 10 s closed-loop tracking simulation with one controller, to be timed (JIT warmed up here)."""
 
-    simulate(params, make_controller(controller, params), Scenario(duration_s=0.2))  # JIT warm-up
-    sc = Scenario(kind="tracking", duration_s=duration_s, seed=0)
-    walls = [simulate(params, make_controller(controller, params), sc).wall_time_s for _ in range(3)]
-    return duration_s / min(walls)
+    def __init__(self, params: Params, controller: str, duration_s: float) -> None:
+        from .control import make_controller
+        from .sim import Scenario, simulate
+
+        self.params, self.controller, self.duration_s = params, controller, duration_s
+        self._make, self._simulate = make_controller, simulate
+        simulate(params, make_controller(controller, params), Scenario(duration_s=0.2))  # JIT warm-up
+        self.scenario = Scenario(kind="tracking", duration_s=duration_s, seed=0)
+
+    def wall_s(self) -> float:
+        return self._simulate(self.params, self._make(self.controller, self.params), self.scenario).wall_time_s
 
 
 def _machine() -> dict:
@@ -331,18 +336,43 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     daqp_every = MpcPidController(params)
     daqp_every.mpc.unconstrained_shortcut = False
     relin = MpcPidController(params, relinearize=True)
-    passes = _time_interleaved({"fixed": (fixed, repeats), "daqp": (daqp_every, repeats),
-                                "relin": (relin, 1 if quick else 3)}, calls, repeats)
-    t_fixed, t_daqp, t_relin = passes["fixed"], passes["daqp"], passes["relin"]
+    mpc, instances = _qp_instances(params, calls)  # the fixed-model QPs of these steps, for the references
+    inst_cvx = instances[: (40 if quick else len(instances))]
+    sim_s = 2.0 if quick else 10.0
+    with _quiet_stdout():
+        refs = {"cvxpy": (_CvxpyQP(mpc), inst_cvx), "cvxpy_default": (_CvxpyQP(mpc, tight=False), instances),
+                "osqp": (_OsqpQP(mpc), instances)}
+    sims = {name: _SimRun(params, name, sim_s) for name in ("pid", "mpc-pid")}
+    # Round robin: every quantity is sampled in every round, so a burst of load from other processes (on this
+    # VM up to seconds long, 1.3-1.7x slower) biases all of them alike and few of any one's samples.
+    steps: dict[str, list[np.ndarray]] = {"fixed": [], "daqp": [], "relin": []}
+    ref_t: dict[str, list[float]] = {k: [] for k in refs}
+    ref_diff: dict[str, list[float]] = {k: [] for k in refs}
+    sim_walls: dict[str, list[float]] = {k: [] for k in sims}
+    t_cf = []
+    for r in range(repeats):
+        with _quiet_stdout():
+            for name, (solver, inst) in refs.items():
+                chunk = np.array_split(np.arange(len(inst)), repeats)[r]
+                times, diffs = solver.time([inst[i] for i in chunk])
+                ref_t[name] += times
+                ref_diff[name] += diffs
+        t_cf.append(_closed_form_times(mpc, instances, 1))
+        for name, sim in sims.items():
+            sim_walls[name] += [sim.wall_s() for _ in range(3 if quick else 1)]
+        # one untimed pass first: the work above leaves the caches cold, a control loop runs with them warm
+        _time_pass(fixed, calls)
+        for name, ctrl, n_pass in (("fixed", fixed, repeats), ("daqp", daqp_every, repeats),
+                                   ("relin", relin, 1 if quick else 3)):
+            if r < n_pass:
+                steps[name].append(_time_pass(ctrl, calls))
+    t_fixed, t_daqp, t_relin = (np.vstack(steps[k]) for k in ("fixed", "daqp", "relin"))
     n_shortcut = fixed.mpc.counts["shortcut"]
     n_daqp = fixed.mpc.counts["daqp"]
-    mpc, instances = _qp_instances(params, calls)
-    inst = instances[: (40 if quick else len(instances))]
-    with _quiet_stdout():
-        t_cvx, cvx_diff = _cvxpy_times(mpc, inst, 1)
-        t_osqp, osqp_diff = _osqp_direct_times(mpc, instances, 1)
-    t_cf = _closed_form_times(mpc, instances, repeats)
-    sim_s = 2.0 if quick else 10.0
+    t_cvx, t_cvx_default, t_osqp = (np.asarray(ref_t[k]) for k in ("cvxpy", "cvxpy_default", "osqp"))
+    cvx_diff, cvx_default_diff, osqp_diff = (max(ref_diff[k]) if ref_diff[k] else math.nan
+                                             for k in ("cvxpy", "cvxpy_default", "osqp"))
+    t_cf = np.concatenate(t_cf)
     out: dict = {}
     # per state: the median of its passes (other processes' interference rejected); pooled: every sample
     (out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"], out["mpc_fixed_us_median_pooled"],
@@ -355,8 +385,6 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
      out["mpc_relin_us_p99_pooled"]) = _per_state_us(t_relin)
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
     # the same reference at OSQP's default tolerances: a lower bound on what CVXPY costs, stated beside it
-    with _quiet_stdout():
-        t_cvx_default, cvx_default_diff = _cvxpy_times(mpc, instances, 1, tight=False)
     out["cvxpy_default_tol_us_median"], _ = _us(t_cvx_default)
     out["cvxpy_default_tol_max_plan_diff"] = cvx_default_diff
     out["speedup_vs_cvxpy_default_tol"] = out["cvxpy_default_tol_us_median"] / out["mpc_fixed_us_median"]
@@ -378,8 +406,9 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["states"] = len(calls)
     out["horizon"] = params.mpc.horizon
     out["latency_ms"] = LATENCY_S * 1000.0
-    out["sim_pid_rtf"] = _sim_rtf(params, "pid", sim_s)
-    out["sim_mpc_pid_rtf"] = _sim_rtf(params, "mpc-pid", sim_s)
+    # best run of each (the work is deterministic: other processes only ever add time)
+    out["sim_pid_rtf"] = sim_s / min(sim_walls["pid"])
+    out["sim_mpc_pid_rtf"] = sim_s / min(sim_walls["mpc-pid"])
     out["sim_duration_s"] = sim_s
     out["quick"] = quick
     out["machine"] = _machine()
