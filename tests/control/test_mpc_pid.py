@@ -342,3 +342,27 @@ def test_relinearised_mpc_pid_settles_step_on_nonlinear_plant(angle_deg):
     assert abs(m["final_error_deg"]) <= 0.5
     assert m["altitude_rmse_m"] < 0.02
     assert m["fallbacks"] == 0 and m["unsafe_commands"] == 0
+
+
+def test_command_kernel_tilt_compensates_and_clamps():
+    """``_nb_command``: thrust / max(cos phi cos theta, 0.5) clamped to the rotors' total; NaN attitude skips
+    the compensation; setpoints (rates or torques) clamped per axis."""
+    from sphere_mpc.control.mpc_pid import _nb_command
+
+    out = np.empty(4)
+    lim = np.array([1.0, 2.0, 0.5])
+    u0 = np.array([10.0, 3.0, -3.0, 0.2])
+    x = np.zeros(8)
+    x[1], x[2] = 0.3, -0.2
+    _nb_command(u0, np.array([5.0, -0.5, -9.0]), x, True, 0.0, 38.0, lim, True, out)
+    assert out[0] == pytest.approx(10.0 / (np.cos(0.3) * np.cos(-0.2)), rel=1e-15)
+    np.testing.assert_array_equal(out[1:], [1.0, -0.5, -0.5])
+    x[1] = 1.4  # cos phi cos theta < 0.5: the compensation saturates at 2x
+    _nb_command(u0, np.zeros(3), x, True, 0.0, 38.0, lim, False, out)
+    assert out[0] == 20.0
+    np.testing.assert_array_equal(out[1:], [1.0, -2.0, 0.2])  # torques, clamped
+    x[1] = np.nan
+    _nb_command(u0, np.zeros(3), x, True, 0.0, 38.0, lim, True, out)
+    assert out[0] == 10.0  # non-finite attitude: no compensation
+    _nb_command(np.array([50.0, 0, 0, 0]), np.zeros(3), x, False, 0.0, 38.0, lim, True, out)
+    assert out[0] == 38.0

@@ -36,7 +36,7 @@ def _nb_detect(res: np.ndarray, estimate: np.ndarray, fired: np.ndarray, thresho
     A channel whose residual exceeds ``threshold`` in magnitude takes the residual as its estimate; the others
     decay by ``decay``. All quiet: the estimate decays and is zeroed below 1e-12. A non-finite residual never
     fires (its channel only decays). Compiled: the controller's fixed-model step calls it inside its one
-    kernel (``mpc._nb_fixed_step_detect``), :meth:`DisturbanceDetector.update` calls the same function.
+    kernel (``mpc_pid._nb_outer_step``), :meth:`DisturbanceDetector.update` calls the same function.
     """
     quiet = True
     for i in range(4):

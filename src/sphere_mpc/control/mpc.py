@@ -29,8 +29,9 @@ disturbance that pushes the state outside them never makes the QP infeasible).
 
 Fixed model: H is constant; DAQP is set up (Cholesky factor) once and each solve only updates the
 linear term ``f`` (one matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the
-previous active set; in the controller the whole fixed-model step (delay prediction, the unconstrained
-check, Tm) is one compiled call (``fixed_step``). Re-linearised model: H and f are rebuilt from the given
+previous active set; in the controller the whole fixed-model step (detector, delay prediction, the
+unconstrained check, Tm, command) is one compiled call (``mpc_pid._nb_outer_step``; ``fixed_step`` is the
+same without the detector and the command). Re-linearised model: H and f are rebuilt from the given
 model every cycle by a compiled kernel that uses the block-Toeplitz structure of the output rows
 (``_nb_condense``), factored by LAPACK; see ``_solve_relin_fast``.
 """

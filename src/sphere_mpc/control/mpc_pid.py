@@ -23,6 +23,9 @@ the previous plan shifted to now; once that is used up (or there is none), a saf
 (hover thrust, zero rates / torques). Every fallback is counted in ``stats.fallbacks`` and logged.
 ``stats.solve_times_s`` records the wall time of each whole MPC step (steps 2-5).
 
+With the fixed model, steps 2-5 and the command are one compiled call (``_nb_outer_step``); the separate
+path (re-linearised model, or a patched solver / predictor) calls the same detector and command kernels.
+
 Supply-voltage compensation (eq. 12) runs on the flight controller; it reads :attr:`voltage_compensation`.
 """
 
