@@ -113,6 +113,7 @@ def _warm_up_kernels(mpc: LinearMPC) -> None:
                    _NO_PIECES, np.zeros(n), ub, 0, k_stack, np.zeros(4), lo, hi, pz, pw, terms, True, np.empty(4),
                    np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4))
     _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), True, 0.0, 1.0, terms[3:6], True, np.empty(4))
+    _nb_detect(np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False)  # the separate path's
     _WARM[0] = True
 
 
