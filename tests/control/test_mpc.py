@@ -269,6 +269,32 @@ def test_warm_started_sequence_equals_cold_solves():
         np.testing.assert_allclose(a.plan, b.plan, atol=1e-6)
 
 
+def test_reset_keeps_the_factorisation_and_starts_the_next_solve_cold(monkeypatch):
+    """The fixed model's Hessian is factored once: reset() empties DAQP's working set but keeps the solver; the
+    next solve is a cold start, equal to a new solver's iterations and plan."""
+    import daqp
+
+    params = Params()
+    mpc = LinearMPC(params)
+    mpc.unconstrained_shortcut = False  # DAQP every solve
+    rng = np.random.default_rng(9)
+    states = [np.concatenate([[0.0], rng.normal(size=7) * 0.8]) for _ in range(4)]
+    ref = np.zeros(4)
+    for x in states[:3]:
+        assert mpc.solve(x, ref).ok
+    made = []
+    real_model = daqp.Model
+    monkeypatch.setattr(daqp, "Model", lambda: made.append(1) or real_model())
+    mpc.reset()
+    after_reset = mpc.solve(states[3], ref)
+    assert made == []  # no new solver set up (no refactorisation)
+    fresh = LinearMPC(params)
+    fresh.unconstrained_shortcut = False
+    cold = fresh.solve(states[3], ref)
+    assert after_reset.ok and cold.ok and after_reset.iterations == cold.iterations > 1
+    np.testing.assert_allclose(after_reset.plan, cold.plan, atol=1e-9)
+
+
 def test_non_finite_input_gives_failed_result_not_exception():
     mpc = LinearMPC(Params())
     res = mpc.solve(np.full(8, np.nan), np.zeros(4))

@@ -156,7 +156,6 @@ def test_solver_exception_never_reaches_the_motors(monkeypatch):
     import daqp
 
     monkeypatch.setattr(daqp, "Model", boom)
-    c.mpc.reset()  # the next constrained solve has to set DAQP up again and fails
     c.mpc.unconstrained_shortcut = False
     cmds = [c.update(0.01 * k, meas(0.01 * k), REF) for k in range(5)]
     assert c.stats.fallbacks == 5 and all(_in_limits(params, cmd) for cmd in cmds)

@@ -513,8 +513,9 @@ class LinearMPC:
         }
 
     def reset(self) -> None:
-        """Drop the solvers' warm starts (the fixed model's QP data are kept)."""
-        self._solvers = {}
+        """Drop the solvers' warm starts: each one's next solve starts from an empty working set. The solvers
+        and their factorisations are kept (the fixed model's Hessian is factored once, not per reset)."""
+        self._cold = set(self._solvers)
 
     def _setup_fixed(self) -> None:
         t = self._qp_terms(self.model, self.u_ref)
@@ -543,6 +544,7 @@ class LinearMPC:
         self._rw_small = np.ascontiguousarray(self.M.T @ self.R @ self.M)
         self._nu = N_INPUTS * self.horizon
         self._solvers: dict[str, daqp.Model] = {}
+        self._cold: set[str] = set()  # solvers whose next solve starts from an empty working set (reset)
         _warm_up_kernels()
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -614,7 +616,7 @@ class LinearMPC:
             if relin:
                 changed["A"] = a
         out = self._daqp("relin-generic" if relin else "fixed-generic",
-                         lambda m: m.setup(t["H"], f, a, bu, bl, sense), lambda m: m.update(**changed), t0)
+                         lambda m: m.setup(t["H"], f, a, bu, bl, sense), lambda m: m.update(**changed), t0, sense)
         if isinstance(out, MpcResult):
             return out
         w, fval, flag, info = out
@@ -625,10 +627,11 @@ class LinearMPC:
                          solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
                          cost=float(fval), disturbance_states=dstates.reshape(self.horizon, N_STATES))
 
-    def _daqp(self, key: str, setup, update, t0: float):
+    def _daqp(self, key: str, setup, update, t0: float, sense0: np.ndarray):
         """Solve with the persistent DAQP model ``key``: ``setup(model)`` on first use (then warm-started by
-        ``update(model)`` every later cycle). Returns ``(x, fval, flag, info)``, or a failed MpcResult; a model
-        that failed is dropped so that the next cycle starts cold."""
+        ``update(model)`` every later cycle; after :meth:`reset` its working set is emptied once by the
+        constraint types ``sense0`` it was set up with). Returns ``(x, fval, flag, info)``, or a failed
+        MpcResult; a model that failed is dropped so that the next cycle starts cold."""
         solver = self._solvers.get(key)
         try:
             if solver is None:
@@ -640,6 +643,9 @@ class LinearMPC:
                 self._solvers[key] = solver
             else:
                 update(solver)
+                if key in self._cold:
+                    solver.update(sense=sense0)
+                    self._cold.discard(key)
             x, fval, flag, info = solver.solve()
         except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
             self._solvers.pop(key, None)
@@ -673,7 +679,7 @@ class LinearMPC:
         self.counts["daqp"] += 1
         out = self._daqp("fixed",
                          lambda m: m.setup(self._fixed["H"], f, self._a_empty, self._f_hi, self._f_lo, self._sense0),
-                         lambda m: m.update(f=f), t0)
+                         lambda m: m.update(f=f), t0, self._sense0)
         if isinstance(out, MpcResult):
             return out
         w, fval, flag, info = out
@@ -751,7 +757,7 @@ class LinearMPC:
         f_v = linv.dot(f)
         self.counts["daqp"] += 1
         out = self._daqp("relin", lambda m: m.setup(self._eye_nu, f_v, a_v, self._f_hi, self._f_lo, self._sense0),
-                         lambda m: m.update(A=a_v, f=f_v), t0)
+                         lambda m: m.update(A=a_v, f=f_v), t0, self._sense0)
         if isinstance(out, MpcResult):
             return out
         v, fval, flag, info = out
