@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphere_mpc.bench import daqp_build
+from sphere_mpc.control.mpc import daqp_build, qp_solver_build
 
 SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "build-daqp-for-host"
 
@@ -23,6 +23,7 @@ def test_daqp_build_reads_the_recorded_compiler_flags(tmp_path):
     assert daqp_build(str(generic)) == "generic"
     assert daqp_build(str(tmp_path / "missing.so")) == "unknown"
     assert daqp_build() in ("x86-64-v3", "generic")  # the installed one
+    assert qp_solver_build().startswith("daqp ") and qp_solver_build().endswith(daqp_build())
 
 
 def _run_script(tmp_path, flags: str, **env) -> subprocess.CompletedProcess:

@@ -46,7 +46,7 @@ import time
 import numpy as np
 
 from .control.base import Measurement
-from .control.mpc import limit_blas_threads
+from .control.mpc import daqp_build, limit_blas_threads
 from .control.mpc_pid import MpcPidController
 from .params import Params, load_params
 
@@ -299,20 +299,6 @@ def _machine() -> dict:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
             "cpu_count": os.cpu_count(), "load_average_1_5_15min": load, "versions": versions,
             "daqp_build": daqp_build()}
-
-
-def daqp_build(path: str | None = None) -> str:
-    """``"x86-64-v3"`` when the DAQP extension was compiled with ``-march=x86-64-v3`` (the flags are recorded
-    in the binary by ``-frecord-gcc-switches``, see tools/build-daqp-for-host), else ``"generic"``."""
-    if path is None:
-        import daqp
-
-        path = daqp.__file__
-    try:
-        with open(path, "rb") as fh:
-            return "x86-64-v3" if b"-march=x86-64-v3" in fh.read() else "generic"
-    except OSError:
-        return "unknown"
 
 
 def _us(a: np.ndarray) -> tuple[float, float]:

@@ -132,6 +132,17 @@ def test_dask_local_cluster_gives_byte_identical_tables(tiny_run, tmp_path, dask
     assert _tables(tmp_path / "dask") == _tables(out)
 
 
+def test_dask_workers_with_another_qp_solver_build_are_warned_about(dask_cluster, monkeypatch):
+    """A worker whose DAQP binary differs from this machine's gets a warning (its trials would be stored under
+    this machine's keys). Simulated by giving this process another build name: the workers report their own."""
+    import sphere_mpc.control.mpc as mpc_mod
+
+    real = mpc_mod.qp_solver_build()
+    monkeypatch.setattr(mpc_mod, "qp_solver_build", lambda: "daqp 0.0 other-build")
+    with make_executor(scheduler=dask_cluster.scheduler_address) as ex:
+        assert any("another QP solver build" in w and real in w for w in ex.warnings)
+
+
 def test_params_file_is_the_main_set_and_printed_back(tmp_path):
     f = tmp_path / "heavy.toml"
     f.write_text('base = "paper-corrected"\nname = "heavy"\n[vehicle]\nmass_kg = 1.4\n')

@@ -810,6 +810,30 @@ class LinearMPC:
         return k_u[:N_INPUTS], k_u
 
 
+def daqp_build(path: str | None = None) -> str:
+    """``"x86-64-v3"`` when the DAQP extension was compiled with ``-march=x86-64-v3`` (``make`` rebuilds it so
+    when the CPU has it; the flags are recorded in the binary by ``-frecord-gcc-switches``, see
+    tools/build-daqp-for-host), else ``"generic"`` (PyPI's wheel); ``"unknown"`` if unreadable."""
+    if path is None:
+        path = daqp.__file__
+    try:
+        with open(path, "rb") as fh:
+            return "x86-64-v3" if b"-march=x86-64-v3" in fh.read() else "generic"
+    except OSError:
+        return "unknown"
+
+
+def qp_solver_build() -> str:
+    """``"daqp VERSION BUILD"``: the solver binary behind every MPC result (its build changes the last bits)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("daqp")
+    except PackageNotFoundError:
+        ver = "?"
+    return f"daqp {ver} {daqp_build()}"
+
+
 def limit_blas_threads(n_threads: int = 1) -> int:
     """Limit every BLAS loaded in this process (numpy's and scipy's OpenBLAS) to ``n_threads``; returns how many.
 

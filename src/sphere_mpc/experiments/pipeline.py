@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from ..control.mpc import qp_solver_build
 from ..errors import PhysicsWarning
 from ..params import Params, load_params, params_to_toml
 from .report import Figure, Report, Section, Table, figure_png, git_commit, write_report
@@ -250,6 +251,7 @@ def run_pipeline(
         "version": __version__,
         "git_commit": git_commit(),
         "code_fingerprint": code_fingerprint(),
+        "qp_solver": qp_solver_build(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),

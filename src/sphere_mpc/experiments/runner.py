@@ -99,7 +99,8 @@ def code_fingerprint() -> str:
     """SHA-256 over the package source that computes a trial (model, control, sim, params, trial function).
 
     Part of every trial key besides the package version, so stored results are never reused after the code
-    that made them changed (during development the version string does not move).
+    that made them changed (during development the version string does not move). The QP solver's version
+    and build are hashed too: a rebuilt DAQP changes the last bits of the solutions.
     """
     global _FINGERPRINT
     if _FINGERPRINT is None:
@@ -110,6 +111,9 @@ def code_fingerprint() -> str:
             files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.exists() else []
             for f in files:
                 h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+        from ..control.mpc import qp_solver_build
+
+        h.update(qp_solver_build().encode())
         _FINGERPRINT = h.hexdigest()
     return _FINGERPRINT
 
@@ -345,6 +349,13 @@ class DaskExecutor(Executor):
                     f"{len(bad)} of {len(envs)} Dask workers were not started with NPY_DISABLE_CPU_FEATURES="
                     f"'{want}': their MPC-PID results may differ in the last bits from a local run "
                     "(see docs/reproduce.md)")
+        mine = _qp_solver_build()
+        builds = self.client.run(_qp_solver_build)
+        other = sorted({v for v in builds.values() if v != mine})
+        if other:
+            self.warnings.append(
+                f"Dask workers run another QP solver build ({', '.join(other)}; here: {mine}): their results may "
+                "differ in the last bits and are stored under this machine's trial keys (see docs/reproduce.md)")
 
     def close(self) -> None:
         self.client.close()
@@ -368,6 +379,13 @@ class DaskExecutor(Executor):
                 yield i, result, wall
         finally:
             self.client.cancel(futures)
+
+
+def _qp_solver_build() -> str:
+    """This process's QP solver build (a module-level function: Dask workers call their own)."""
+    from ..control.mpc import qp_solver_build
+
+    return qp_solver_build()
 
 
 def _npy_disabled_features() -> str | None:
