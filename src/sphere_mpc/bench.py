@@ -23,10 +23,10 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
 Statistics. The run is 7 rounds; each round times one pass of every controller over the same states
 (re-linearised: the first 3 rounds), a seventh of the reference QPs, the closed form and one simulation of
 each kind, so every quantity is sampled across the whole run. ``*_us_median`` and ``*_us_p99`` are over the states
-of each state's median over its passes: the cost distribution over states, with bursts of load from other
-processes (on this 2-core VM up to ~0.6 s long, making one pass up to 1.7x slower) rejected. The same over
-every sample pooled is reported beside them (``*_pooled``); on a quiet machine the two agree within a few
-percent.
+of each state's median over its passes: the cost distribution over states, with short bursts of load from
+other processes rejected. The same over every sample pooled is reported beside them (``*_pooled``). On this
+shared 2-core VM other tenants also make whole stretches of seconds to minutes 1.3-1.7x slower; no statistic
+rejects a stretch that covers the whole run: rerun, and read ``machine.load_average_*``.
 
 ``machine.daqp_build`` says which DAQP binary ran: ``make`` rebuilds it from source for x86-64-v3 (AVX2,
 FMA) when the CPU has it (``tools/build-daqp-for-host``), 1.6x faster per active-set iteration than
@@ -365,7 +365,7 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
      out["mpc_fixed_us_p99_pooled"]) = _per_state_us(t_fixed)
     (out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"], out["mpc_fixed_daqp_us_median_pooled"],
      out["mpc_fixed_daqp_us_p99_pooled"]) = _per_state_us(t_daqp)
-    # the QP alone (LinearMPC.solve: f, unconstrained check or DAQP, result) inside those steps
+    # the QP alone (LinearMPC.solve: f, unconstrained check or DAQP, result), from the capture pass
     out["mpc_fixed_qp_us_median"], out["mpc_fixed_qp_us_p99"] = _us(np.array([i[4] for i in instances]))
     (out["mpc_relin_us_median"], out["mpc_relin_us_p99"], out["mpc_relin_us_median_pooled"],
      out["mpc_relin_us_p99_pooled"]) = _per_state_us(t_relin)
