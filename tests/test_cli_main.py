@@ -92,3 +92,21 @@ def test_bad_scenario_file(tmp_path, capsys):
     assert main(["simulate", "--scenario-file", str(f)]) == 2
     assert "angle_deg" in capsys.readouterr().err
     assert main(["simulate", "--scenario-file", str(tmp_path / "none.toml")]) == 2
+
+
+def test_bench_refuses_an_out_path_under_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["bench", "--quick", "--out", str(f / "sub")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not writable" in err[0]
+
+
+@pytest.mark.slow
+def test_bench_out_writes_json_and_plot(tmp_path):
+    import json
+
+    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert res["mpc_fixed_us_median"] > 0 and res["machine"]["daqp_build"] in ("x86-64-v3", "generic")
+    assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -305,8 +305,9 @@ def _us(a: np.ndarray) -> tuple[float, float]:
     return float(np.median(a) * 1e6), float(np.percentile(a, 99) * 1e6)
 
 
-def run_bench(quick: bool = False, params: Params | None = None) -> dict:
-    """Run the benchmark; returns the JSON-able result dict (see the module docstring)."""
+def run_bench(quick: bool = False, params: Params | None = None, samples: dict | None = None) -> dict:
+    """Run the benchmark; returns the JSON-able result dict (see the module docstring). ``samples``: filled
+    with the per-state step times (s) and the reference solves, for :func:`plot_bench`."""
     try:
         load0 = [round(v, 2) for v in os.getloadavg()]
     except OSError:
@@ -399,18 +400,85 @@ def run_bench(quick: bool = False, params: Params | None = None) -> dict:
     out["quick"] = quick
     out["machine"] = _machine()
     out["machine"]["load_average_at_start"] = load0  # before this run added its own process
+    if samples is not None:
+        samples.update({"fixed": np.median(t_fixed, axis=0), "daqp": np.median(t_daqp, axis=0),
+                        "relin": np.median(t_relin, axis=0), "cvxpy": t_cvx, "closed_form": t_cf})
     return out
+
+
+TARGETS_US = {"fixed median": 25.0, "fixed p99": 150.0, "re-linearised median": 250.0}
+
+
+def plot_bench(res: dict, samples: dict, path) -> None:
+    """Distribution (ECDF, log time axis) of each state's step time per mode, the CVXPY solves and the closed
+    form, with the issue's targets marked; written to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .atomic import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(8.0, 4.8))
+    series = [("fixed model (shortcut + DAQP)", "fixed", "C0"), ("fixed model, DAQP every cycle", "daqp", "C1"),
+              ("re-linearised every cycle", "relin", "C2"), ("CVXPY + OSQP, same QP", "cvxpy", "C3"),
+              ("closed form K z (floor)", "closed_form", "C7")]
+    for label, key, color in series:
+        v = np.sort(np.asarray(samples[key]) * 1e6)
+        if v.size:
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=color, label=label)
+    for (name, us), ls in zip(TARGETS_US.items(), (":", "--", "-."), strict=True):
+        ax.axvline(us, color="k", lw=0.8, ls=ls, label=f"target: {name} <= {us:g} us")
+    ax.axhline(0.5, color="0.7", lw=0.5)
+    ax.axhline(0.99, color="0.7", lw=0.5)
+    ax.set_xscale("log")
+    ax.set_xlabel("time per step / solve (us)")
+    ax.set_ylabel("fraction of states")
+    m = res["machine"]
+    ax.set_title(f"MPC step: fixed {res['mpc_fixed_us_median']:.1f} / {res['mpc_fixed_us_p99']:.0f} us "
+                 f"(median / p99), x{res['speedup_vs_cvxpy']:.0f} vs CVXPY\n{m['cpu']}, DAQP {m['daqp_build']}, "
+                 f"load {m['load_average_at_start']}", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def add_arguments(parser) -> None:
     """Arguments of ``sphere-mpc bench``."""
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer states and a 2 s simulation (smoke run)")
+    parser.add_argument("--out", metavar="DIR", help="also write bench.json and bench.png (step-time distributions) "
+                                                     "to DIR")
 
 
 def main(args) -> int:
     """Entry point of ``sphere-mpc bench``; returns the exit status."""
-    res = run_bench(quick=bool(getattr(args, "quick", False)))
+    out_dir = getattr(args, "out", None)
+    if out_dir:
+        from pathlib import Path
+
+        from .atomic import atomic_write_text
+        from .errors import ConfigError
+
+        out_dir = Path(out_dir)
+        try:  # before the run: a bad folder must not cost a whole benchmark
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / ".write-test").write_text("")
+            (out_dir / ".write-test").unlink()
+        except OSError as exc:
+            raise ConfigError(f"output folder '{out_dir}' is not writable: {exc.strerror or exc}") from None
+    samples: dict = {}
+    res = run_bench(quick=bool(getattr(args, "quick", False)), samples=samples)
+    if out_dir:
+        atomic_write_text(out_dir / "bench.json", json.dumps(res, indent=2) + "\n")
+        plot_bench(res, samples, out_dir / "bench.png")
+        print(f"bench: {out_dir / 'bench.json'}, {out_dir / 'bench.png'}", file=sys.stderr)
     if getattr(args, "json", False):
         print(json.dumps(res))
         return 0
