@@ -34,7 +34,7 @@ test: $(STAMP) numba-cache lint
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP) numba-cache
-	$(BIN)/sphere-mpc bench
+	$(BIN)/sphere-mpc bench --out out/bench
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
