@@ -99,7 +99,7 @@ def test_bench_refuses_an_out_path_under_a_file(tmp_path, capsys):
     f.write_text("x")
     assert main(["bench", "--quick", "--out", str(f / "sub")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not writable" in err[0]
+    assert len(err) == 1 and "output folder" in err[0] and str(f) in err[0]
 
 
 @pytest.mark.slow

@@ -7,6 +7,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import ConfigError
+
 # mkstemp creates 0600 files; results should get the permissions any new file gets (0666 minus the umask).
 # Read once at import (os.umask can only be read by setting it).
 _UMASK = os.umask(0)
@@ -36,3 +38,22 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def ensure_output_dir(out: str | Path) -> Path:
+    """Create the folder ``out`` if needed and prove it is writable, before any work goes into it (raises
+    ConfigError with one line otherwise: the CLI's exit 2)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create output folder '{out}': {exc.strerror or exc}") from None
+    if not out.is_dir():
+        raise ConfigError(f"output path '{out}' is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(f"output folder '{out}' is not writable: {exc.strerror or exc}") from None
+    return out

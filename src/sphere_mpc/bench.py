@@ -461,18 +461,9 @@ def main(args) -> int:
     """Entry point of ``sphere-mpc bench``; returns the exit status."""
     out_dir = getattr(args, "out", None)
     if out_dir:
-        from pathlib import Path
+        from .atomic import atomic_write_text, ensure_output_dir
 
-        from .atomic import atomic_write_text
-        from .errors import ConfigError
-
-        out_dir = Path(out_dir)
-        try:  # before the run: a bad folder must not cost a whole benchmark
-            out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / ".write-test").write_text("")
-            (out_dir / ".write-test").unlink()
-        except OSError as exc:
-            raise ConfigError(f"output folder '{out_dir}' is not writable: {exc.strerror or exc}") from None
+        out_dir = ensure_output_dir(out_dir)  # before the run: a bad folder must not cost a whole benchmark
     samples: dict = {}
     res = run_bench(quick=bool(getattr(args, "quick", False)), samples=samples)
     if out_dir:

@@ -20,7 +20,7 @@ import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .atomic import atomic_write_text  # noqa: E402
+from .atomic import atomic_write_text, ensure_output_dir  # noqa: E402
 from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError  # noqa: E402
 
 EXIT_USAGE = 2
@@ -138,7 +138,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     out = Path(args.out) if args.out else None
     if out is not None:
-        _ensure_dir(out)
+        ensure_output_dir(out)
     switches = switches_from_args(args, params)
     controller = make_controller(args.controller, params, **switches)
     result = simulate(params, controller, scenario)
@@ -180,16 +180,6 @@ def _print_summary(m: dict) -> None:
     Console(stderr=False).print(t)
 
 
-def _ensure_dir(path: Path) -> None:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ConfigError(f"output folder '{path}' is not writable: {exc.strerror or exc}") from None
-
-
 def cmd_params(args: argparse.Namespace) -> int:
     from .params import params_to_toml
 
@@ -206,7 +196,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     params = load_params_cli(args.params)
     out = Path(args.out)
-    _ensure_dir(out)
+    ensure_output_dir(out)
     sc = Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0)
     results = []
     for name in CONTROLLERS:

@@ -8,11 +8,10 @@ stored; rerun to resume); 130 interrupted (finished trials stay stored; rerun to
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
+from ..atomic import ensure_output_dir
 from ..errors import ConfigError, SphereMpcError
 
 PROG = "sphere-mpc reproduce"
@@ -57,22 +56,6 @@ def _fail(msg: str, status: int = 2) -> int:
     return status
 
 
-def check_output_dir(out: Path) -> None:
-    """Create ``out`` if needed and prove it is writable (raises ConfigError with one line otherwise)."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"cannot create output folder '{out}': {exc.strerror or exc}") from None
-    if not out.is_dir():
-        raise ConfigError(f"output path '{out}' is not a folder")
-    try:
-        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise ConfigError(f"output folder '{out}' is not writable: {exc.strerror or exc}") from None
-
-
 def run_reproduce(args: argparse.Namespace) -> int:
     from ..params import load_params
     from .runner import SchedulerError, TrialError, make_executor
@@ -93,7 +76,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             load_params(args.params)  # validate before touching anything
-        check_output_dir(out)
+        ensure_output_dir(out)
         executor = make_executor(workers, args.scheduler)
     except (ConfigError, SchedulerError) as exc:
         return _fail(str(exc))
