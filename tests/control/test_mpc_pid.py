@@ -349,19 +349,23 @@ def test_command_kernel_tilt_compensates_and_clamps():
     from sphere_mpc.control.mpc_pid import _nb_command
 
     out = np.empty(4)
-    lim = np.array([1.0, 2.0, 0.5])
+    lim = [1.0, 2.0, 0.5]
+
+    def terms(tilt, hi):
+        return np.array([float(tilt), 0.0, hi, *lim])
+
     u0 = np.array([10.0, 3.0, -3.0, 0.2])
     x = np.zeros(8)
     x[1], x[2] = 0.3, -0.2
-    _nb_command(u0, np.array([5.0, -0.5, -9.0]), x, True, 0.0, 38.0, lim, True, out)
+    _nb_command(u0, np.array([5.0, -0.5, -9.0]), x, terms(True, 38.0), True, out)
     assert out[0] == pytest.approx(10.0 / (np.cos(0.3) * np.cos(-0.2)), rel=1e-15)
     np.testing.assert_array_equal(out[1:], [1.0, -0.5, -0.5])
     x[1] = 1.4  # cos phi cos theta < 0.5: the compensation saturates at 2x
-    _nb_command(u0, np.zeros(3), x, True, 0.0, 38.0, lim, False, out)
+    _nb_command(u0, np.zeros(3), x, terms(True, 38.0), False, out)
     assert out[0] == 20.0
     np.testing.assert_array_equal(out[1:], [1.0, -2.0, 0.2])  # torques, clamped
     x[1] = np.nan
-    _nb_command(u0, np.zeros(3), x, True, 0.0, 38.0, lim, True, out)
+    _nb_command(u0, np.zeros(3), x, terms(True, 38.0), True, out)
     assert out[0] == 10.0  # non-finite attitude: no compensation
-    _nb_command(np.array([50.0, 0, 0, 0]), np.zeros(3), x, False, 0.0, 38.0, lim, True, out)
+    _nb_command(np.array([50.0, 0, 0, 0]), np.zeros(3), x, terms(False, 38.0), True, out)
     assert out[0] == 38.0

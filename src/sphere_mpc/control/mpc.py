@@ -30,8 +30,8 @@ disturbance that pushes the state outside them never makes the QP infeasible).
 Fixed model: H is constant; DAQP is set up (Cholesky factor) once and each solve only updates the
 linear term ``f`` (one matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the
 previous active set; in the controller the whole fixed-model step (detector, delay prediction, the
-unconstrained check, Tm, command) is one compiled call (``mpc_pid._nb_outer_step``; ``fixed_step`` is the
-same without the detector and the command). Re-linearised model: H and f are rebuilt from the given
+unconstrained check, Tm, command) is one compiled call (``mpc_pid._nb_outer_step`` on
+``fixed_step_terms``, then ``finish_fixed_step``). Re-linearised model: H and f are rebuilt from the given
 model every cycle by a compiled kernel that uses the block-Toeplitz structure of the output rows
 (``_nb_condense``), factored by LAPACK; see ``_solve_relin_fast``.
 """
@@ -686,29 +686,10 @@ class LinearMPC:
         return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
                          info["iterations"], fval, None, ("fixed", self, w, z))
 
-    def fixed_step(self, pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, ref: np.ndarray,
-                   dist: np.ndarray | None, k: int) -> tuple[np.ndarray, MpcResult | None, np.ndarray | None]:
-        """The controller's fixed-model fast path in one compiled call: delay propagation of ``x`` through
-        ``pieces`` (inputs from ``ubuf[row0:]``, see ``InputDelayPredictor.window``), the unconstrained
-        shortcut of :meth:`solve` and :meth:`MpcResult.input_and_rates` ``(k)``.
-
-        Returns ``(x0, result, ur)``; when the unconstrained minimiser violates a rotor bound, ``result`` is
-        DAQP's (as from :meth:`solve`) and ``ur`` None; ``ur`` is also None when it is not finite. The same
-        numbers as ``predict`` + ``solve`` + ``input_and_rates`` (tested).
-        """
-        t0 = time.perf_counter()
-        x0 = np.empty(N_STATES)
-        z = np.empty(17)
-        w = np.empty(self._nu)
-        ur = np.empty(7)
-        pz, pw = self._input_rate_blocks(k)
-        flag = _nb_fixed_step(pieces, x, ubuf, row0, self._k_stack, ref, self._zero_d if dist is None else dist,
-                              self._lo_scalar, self._hi_scalar, pz, pw, x0, z, w, ur)
-        res = self.finish_fixed_step(flag, z, w, t0)
-        return x0, res, (ur if flag == 1 and self.unconstrained_shortcut else None)
-
     def fixed_step_terms(self, k: int) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
-        """``(K, lo, hi, P_z, P_w)``: the constant inputs of ``_nb_fixed_step`` (for a caller's fused kernel)."""
+        """``(K, lo, hi, P_z, P_w)``: the constant inputs of ``_nb_fixed_step`` (delay propagation, the
+        unconstrained shortcut of :meth:`solve` and :meth:`MpcResult.input_and_rates` ``(k)`` in one compiled
+        pass), for the controller's fused kernel."""
         pz, pw = self._input_rate_blocks(k)
         return self._k_stack, self._lo_scalar, self._hi_scalar, pz, pw
 

@@ -50,23 +50,24 @@ VARIANTS = ("mpc-pid", "mpc")
 
 
 @numba.njit(cache=True)
-def _nb_command(u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray, tilt: bool, thrust_lo: float,
-                thrust_hi: float, limits: np.ndarray, rates_mode: bool, out: np.ndarray) -> None:
-    """``out = [thrust N, setpoint (3)]`` from a finite wrench ``u0`` and Tm's ``rates``: thrust tilt-compensated
-    ``1 / max(cos phi cos theta, 0.5)`` at ``x_at`` (skipped when that is not finite), clamped to the rotors'
-    total; setpoint = rates (``rates_mode``) or torques, each clamped to ``limits``."""
+def _nb_command(u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray, terms: np.ndarray, rates_mode: bool,
+                out: np.ndarray) -> None:
+    """``out = [thrust N, setpoint (3)]`` from a finite wrench ``u0`` and Tm's ``rates``, with
+    ``terms = [tilt compensation on, thrust_lo, thrust_hi, limit x3]``: thrust tilt-compensated
+    ``1 / max(cos phi cos theta, 0.5)`` at ``x_at`` (skipped when that is not finite), clamped to
+    [thrust_lo, thrust_hi]; setpoint = rates (``rates_mode``) or torques, each clamped to its limit."""
     thrust = u0[0]
-    if tilt:
+    if terms[0] != 0.0:
         c = math.cos(x_at[1]) * math.cos(x_at[2])
         if c < 0.5:
             c = 0.5
         thrust = u0[0] / c  # c NaN: thrust NaN, compensation skipped below
         if not math.isfinite(thrust):
             thrust = u0[0]
-    out[0] = min(max(thrust, thrust_lo), thrust_hi)
+    out[0] = min(max(thrust, terms[1]), terms[2])
     for i in range(3):
         v = rates[i] if rates_mode else u0[1 + i]
-        out[1 + i] = min(max(v, -limits[i]), limits[i])
+        out[1 + i] = min(max(v, -terms[3 + i]), terms[3 + i])
 
 
 @numba.njit(cache=True)
@@ -79,7 +80,7 @@ def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: 
     """The fixed-model outer cycle in one compiled call: Algorithm 2's detector on the residual of the one-step
     prediction from ``prev_x`` (``detect``), the disturbance term ``d = Dvalue * (step / period) * estimate``,
     then :func:`.mpc._nb_fixed_step` and, when its minimiser is optimal and finite, the command
-    (:func:`_nb_command`; ``cmd_terms = [tilt, thrust_lo, thrust_hi, limit x3]``). Returns
+    (:func:`_nb_command` with ``cmd_terms``). Returns
     ``fixed_step_flag | detector_flags << 2``. The same numbers as the separate steps (tested)."""
     dflags = DETECT_ACTIVE if active else 0
     if detect:
@@ -93,8 +94,7 @@ def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: 
         d[i] = dist_scale * estimate[i] if dflags & DETECT_ACTIVE else 0.0
     flag = _nb_fixed_step(pieces, x, ubuf, row0, k_stack, ref, d, lo, hi, pz, pw, x0, z, w, ur)
     if flag == 1:
-        _nb_command(ur[:4], ur[4:], x0, cmd_terms[0] != 0.0, cmd_terms[1], cmd_terms[2], cmd_terms[3:6],
-                    rates_mode, cmd)
+        _nb_command(ur[:4], ur[4:], x0, cmd_terms, rates_mode, cmd)
     return flag | (dflags << 2)
 
 
@@ -112,7 +112,7 @@ def _warm_up_kernels(mpc: LinearMPC) -> None:
     _nb_outer_step(True, _NO_PIECES, 0, np.zeros(n), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False, 1.0,
                    _NO_PIECES, np.zeros(n), ub, 0, k_stack, np.zeros(4), lo, hi, pz, pw, terms, True, np.empty(4),
                    np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4))
-    _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), True, 0.0, 1.0, terms[3:6], True, np.empty(4))
+    _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), terms, True, np.empty(4))
     _nb_detect(np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False)  # the separate path's
     _WARM[0] = True
 
@@ -350,9 +350,8 @@ class MpcPidController:
         """Build an in-limit command from the chosen (finite) wrench and rates (:func:`_nb_command`: tilt
         compensation with the fixed level model, whose thrust is the vertical component, as control.pid does)."""
         out = np.empty(4)
-        t = self._cmd_terms
         _nb_command(np.asarray(u0, dtype=float), np.asarray(rates, dtype=float), np.asarray(x_at, dtype=float),
-                    t[0] != 0.0, t[1], t[2], t[3:6], self.mode is CommandMode.RATES, out)
+                    self._cmd_terms, self.mode is CommandMode.RATES, out)
         return Command(self.mode, out[1:], float(out[0]))
 
     def _hover_command(self) -> Command:
