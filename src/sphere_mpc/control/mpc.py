@@ -38,6 +38,7 @@ model every cycle by a compiled kernel that uses the block-Toeplitz structure of
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -804,8 +805,10 @@ def daqp_build(path: str | None = None) -> str:
         return "unknown"
 
 
+@functools.cache
 def qp_solver_build() -> str:
-    """``"daqp VERSION BUILD"``: the solver binary behind every MPC result (its build changes the last bits)."""
+    """``"daqp VERSION BUILD"``: the solver binary behind every MPC result (its build changes the last bits).
+    Cached: it reads the extension's file, and a process cannot swap the extension it has loaded."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:

@@ -111,9 +111,7 @@ def code_fingerprint() -> str:
             files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.exists() else []
             for f in files:
                 h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
-        from ..control.mpc import qp_solver_build
-
-        h.update(qp_solver_build().encode())
+        h.update(_qp_solver_build().encode())
         _FINGERPRINT = h.hexdigest()
     return _FINGERPRINT
 
