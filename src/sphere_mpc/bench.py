@@ -129,10 +129,9 @@ def _time_pass(ctrl: MpcPidController, calls) -> np.ndarray:
     return times
 
 
-def _per_state_us(t: np.ndarray) -> tuple[float, float, float, float]:
-    """``(median, p99)`` over states of each state's median over its passes, then the same pooled over every
-    sample (us)."""
-    per_state = np.median(t, axis=0)
+def _per_state_us(t: np.ndarray, per_state: np.ndarray) -> tuple[float, float, float, float]:
+    """``(median, p99)`` over states of ``per_state`` (each state's median over its passes ``t``), then the
+    same pooled over every sample (us)."""
     return (float(np.median(per_state) * 1e6), float(np.percentile(per_state, 99) * 1e6),
             float(np.median(t) * 1e6), float(np.percentile(t, 99) * 1e6))
 
@@ -175,22 +174,16 @@ class _CvxpyQP:
         self.prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(lh.T @ self.w) + (g @ self.zpar) @ self.w),
                                [self.w >= mpc._f_lo, self.w <= mpc._f_hi])
 
-    def time(self, instances) -> tuple[list[float], list[float]]:
-        """Wall time of each solve and each plan's largest difference from DAQP's (N)."""
-        cp, w = self.cp, self.w
-        times, diffs = [], []
-        for x, ref, d, plan, _ in instances:
-            self.zpar.value = np.concatenate([x, ref, d, [1.0]])
-            t0 = time.perf_counter()
-            if self.tight:
-                self.prob.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000,
-                                polishing=True)
-            else:
-                self.prob.solve(solver=cp.OSQP, warm_start=True)
-            times.append(time.perf_counter() - t0)
-            if plan is not None and w.value is not None:
-                diffs.append(float(np.max(np.abs(w.value.reshape(-1, 4) @ self.mpc.M.T - plan))))
-        return times, diffs
+    def prepare(self, z: np.ndarray) -> None:
+        self.zpar.value = z
+
+    def solve(self) -> np.ndarray | None:
+        if self.tight:
+            self.prob.solve(solver=self.cp.OSQP, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000,
+                            polishing=True)
+        else:
+            self.prob.solve(solver=self.cp.OSQP, warm_start=True)
+        return self.w.value
 
 
 @contextlib.contextmanager
@@ -228,17 +221,25 @@ class _OsqpQP:
                           verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True,
                           max_iter=20000)
 
-    def time(self, instances) -> tuple[list[float], list[float]]:
-        times, diffs = [], []
-        for x, ref, d, plan, _ in instances:
-            q = self.mpc._g_stack.dot(np.concatenate([x, ref, d, [1.0]]))
-            t0 = time.perf_counter()
-            self.solver.update(q=q)
-            res = self.solver.solve(raise_error=False)
-            times.append(time.perf_counter() - t0)
-            if plan is not None and res.x is not None:
-                diffs.append(float(np.max(np.abs(res.x.reshape(-1, 4) @ self.mpc.M.T - plan))))
-        return times, diffs
+    def prepare(self, z: np.ndarray) -> None:
+        self.solver.update(q=self.mpc._g_stack.dot(z))
+
+    def solve(self) -> np.ndarray | None:
+        return self.solver.solve(raise_error=False).x
+
+
+def _time_reference(solver, mpc, instances) -> tuple[list[float], list[float]]:
+    """Wall time of ``solver.solve()`` on each captured QP (its data set by ``solver.prepare(z)`` outside the
+    clock) and each plan's largest difference from DAQP's (N)."""
+    times, diffs = [], []
+    for x, ref, d, plan, _ in instances:
+        solver.prepare(np.concatenate([x, ref, d, [1.0]]))
+        t0 = time.perf_counter()
+        w = solver.solve()
+        times.append(time.perf_counter() - t0)
+        if plan is not None and w is not None:
+            diffs.append(float(np.max(np.abs(w.reshape(-1, 4) @ mpc.M.T - plan))))
+    return times, diffs
 
 
 def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
@@ -340,8 +341,9 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
     for r in range(repeats):
         with _quiet_stdout():
             for name, (solver, inst) in refs.items():
-                chunk = np.array_split(np.arange(len(inst)), repeats)[r]
-                times, diffs = solver.time([inst[i] for i in chunk])
+                # a consecutive stretch of the QPs: the references warm-start as they would in flight
+                lo, hi = len(inst) * r // repeats, len(inst) * (r + 1) // repeats
+                times, diffs = _time_reference(solver, mpc, inst[lo:hi])
                 ref_t[name] += times
                 ref_diff[name] += diffs
         t_cf.append(_closed_form_times(mpc, instances, 1))
@@ -354,6 +356,7 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
             if r < n_pass:
                 steps[name].append(_time_pass(ctrl, calls))
     t_fixed, t_daqp, t_relin = (np.vstack(steps[k]) for k in ("fixed", "daqp", "relin"))
+    per_state = {k: np.median(t, axis=0) for k, t in (("fixed", t_fixed), ("daqp", t_daqp), ("relin", t_relin))}
     n_shortcut = fixed.mpc.counts["shortcut"]
     n_daqp = fixed.mpc.counts["daqp"]
     t_cvx, t_cvx_default, t_osqp = (np.asarray(ref_t[k]) for k in ("cvxpy", "cvxpy_default", "osqp"))
@@ -363,13 +366,13 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
     out: dict = {}
     # per state: the median of its passes (other processes' interference rejected); pooled: every sample
     (out["mpc_fixed_us_median"], out["mpc_fixed_us_p99"], out["mpc_fixed_us_median_pooled"],
-     out["mpc_fixed_us_p99_pooled"]) = _per_state_us(t_fixed)
+     out["mpc_fixed_us_p99_pooled"]) = _per_state_us(t_fixed, per_state["fixed"])
     (out["mpc_fixed_daqp_us_median"], out["mpc_fixed_daqp_us_p99"], out["mpc_fixed_daqp_us_median_pooled"],
-     out["mpc_fixed_daqp_us_p99_pooled"]) = _per_state_us(t_daqp)
+     out["mpc_fixed_daqp_us_p99_pooled"]) = _per_state_us(t_daqp, per_state["daqp"])
     # the QP alone (LinearMPC.solve: f, unconstrained check or DAQP, result), from the capture pass
     out["mpc_fixed_qp_us_median"], out["mpc_fixed_qp_us_p99"] = _us(np.array([i[4] for i in instances]))
     (out["mpc_relin_us_median"], out["mpc_relin_us_p99"], out["mpc_relin_us_median_pooled"],
-     out["mpc_relin_us_p99_pooled"]) = _per_state_us(t_relin)
+     out["mpc_relin_us_p99_pooled"]) = _per_state_us(t_relin, per_state["relin"])
     out["cvxpy_us_median"], out["cvxpy_us_p99"] = _us(t_cvx)
     # the same reference at OSQP's default tolerances: a lower bound on what CVXPY costs, stated beside it
     out["cvxpy_default_tol_us_median"], _ = _us(t_cvx_default)
@@ -378,9 +381,8 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
     out["osqp_direct_us_median"], out["osqp_direct_us_p99"] = _us(t_osqp)
     out["osqp_direct_max_plan_diff"] = osqp_diff
     n_cl = len(calls) // 2  # first half: closed-loop inputs, second half: perturbed
-    per_state = np.median(t_fixed, axis=0)
-    out["mpc_fixed_closed_loop_us_median"] = float(np.median(per_state[:n_cl]) * 1e6)
-    out["mpc_fixed_perturbed_us_median"] = float(np.median(per_state[n_cl:]) * 1e6)
+    out["mpc_fixed_closed_loop_us_median"] = float(np.median(per_state["fixed"][:n_cl]) * 1e6)
+    out["mpc_fixed_perturbed_us_median"] = float(np.median(per_state["fixed"][n_cl:]) * 1e6)
     out["timing_passes"] = {"fixed": int(t_fixed.shape[0]), "relin": int(t_relin.shape[0])}
     out["closed_form_us_median"], _ = _us(t_cf)
     out["speedup_vs_cvxpy"] = out["cvxpy_us_median"] / out["mpc_fixed_us_median"]
@@ -401,8 +403,7 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
     out["machine"] = _machine()
     out["machine"]["load_average_at_start"] = load0  # before this run added its own process
     if samples is not None:
-        samples.update({"fixed": np.median(t_fixed, axis=0), "daqp": np.median(t_daqp, axis=0),
-                        "relin": np.median(t_relin, axis=0), "cvxpy": t_cvx, "closed_form": t_cf})
+        samples.update(per_state, cvxpy=t_cvx, closed_form=t_cf)
     return out
 
 
