@@ -4,13 +4,8 @@ Compiled with numba because Monte Carlo studies run hundreds of 1 kHz simulation
 flat float64 arrays (the packed parameter vector ``P`` and the state ``x``) so one call does a whole
 RK4 step without allocations.
 
-State ``x`` (shape (19,)), SI units, world frame z up, body frame x forward / y left / z up::
-
-    0:3   position (world, m)          3:6   velocity (world, m/s)
-    6:10  quaternion body->world [w, x, y, z] (scalar first, unit norm)
-    10:13 body rates [p, q, r] (rad/s) 13:17 rotor speeds w1..w4 (rad/s, >= 0)
-    17    battery state of charge (0..1)
-    18    battery RC polarisation voltage (V)
+State ``x``: the 19 entries of :mod:`.state` (position, velocity, quaternion, body rates, rotor speeds,
+battery); the kernels index it with that module's ``X_*`` constants.
 
 Inputs held over a step: ESC duty per rotor (per mille, eq. 12), external force (world, N), external
 torque (body, N m), wind velocity (world, m/s).
@@ -32,7 +27,24 @@ import math
 import numba
 import numpy as np
 
+from ..errors import ConfigError
 from ..params import Params
+from .state import (  # noqa: F401  (the layout is re-exported: kernels and callers import it from here too)
+    N_RIGID,
+    N_STATE,
+    X_P,
+    X_POS,
+    X_Q,
+    X_QUAT,
+    X_R,
+    X_RATE,
+    X_ROTOR,
+    X_SOC,
+    X_VEL,
+    X_VRC,
+    X_VZ,
+    X_Z,
+)
 
 # ---- packed parameter vector indices -------------------------------------------------------------
 P_MASS, P_ARM, P_CT, P_CM, P_FMIN, P_FMAX, P_JX, P_JY, P_JZ, P_JR, P_TAU_M = range(11)
@@ -43,9 +55,19 @@ P_BAT_CAP_AH, P_BAT_R0, P_BAT_R1, P_BAT_C1, P_BAT_EFF, P_BAT_IDEAL, P_BAT_V_IDEA
 P_INV_MASS, P_INV_JX, P_INV_JY, P_INV_JZ, P_INV_TAU_M = range(32, 37)  # reciprocals: no division per call
 P_OCV_N = 37
 P_OCV0 = 38  # then n soc breakpoints, then n per-cell voltages
-N_STATE = 19
-X_POS, X_VEL, X_QUAT, X_RATE, X_ROTOR, X_SOC, X_VRC = 0, 3, 6, 10, 13, 17, 18
-SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
+
+# ---- the wrench on the rigid body (model.plant.actuation -> rigid_body, and any other rigid-body engine) -------
+W_THRUST = 0  # 4: rotor thrusts (N) along body +z, applied at ROTOR_POSITIONS_M
+W_TORQUE = 4  # 3: body torque (N m) besides the thrusts' moments
+W_FORCE = 7  # 3: world force (N) besides thrust and gravity
+W_LEN = 10
+
+
+def rotor_positions_m(arm_length_m: float) -> np.ndarray:
+    """(4, 3) rotor hub positions in the body frame (plus configuration of ``model.mixer``): rotor 1 at -y,
+    2 at +x, 3 at +y, 4 at -x; their thrusts' moments are the mixer's roll and pitch rows."""
+    d = arm_length_m
+    return np.array([[0.0, -d, 0.0], [d, 0.0, 0.0], [0.0, d, 0.0], [-d, 0.0, 0.0]])
 
 
 def pack_params(params: Params, *, mass_scale: float = 1.0, drag_scale: float = 1.0) -> np.ndarray:
@@ -99,7 +121,7 @@ def pack_params(params: Params, *, mass_scale: float = 1.0, drag_scale: float = 
 def initial_state(params: Params, z_m: float = 1.0, hover: bool = True) -> np.ndarray:
     """Level at altitude ``z_m``, at rest, rotors at hover speed (or stopped), battery at soc_initial."""
     x = np.zeros(N_STATE)
-    x[2] = z_m
+    x[X_Z] = z_m
     x[X_QUAT] = 1.0
     if hover:
         x[X_ROTOR:X_ROTOR + 4] = params.vehicle.hover_rotor_speed_rad_s
@@ -167,88 +189,76 @@ def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
     w_ss = np.empty(4)
     for i in range(4):
         w_ss[i] = rotor_speed_from_duty(P, duty[i], v_bat)
-    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx)
+    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx, np.empty(W_LEN))
 
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy")
-def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx):
-    """:func:`derivative` with the rotors' steady speeds ``w_ss`` (from duty and voltage) and the battery
-    current given: both held over one integration step."""
+def actuation(P, x, w_ss, f_ext, tau_ext, wind, i_bat, wrench, dx):
+    """Everything the plant does besides the rigid body, shared by every plant backend.
+
+    Writes the actuator and battery derivatives ``dx[X_ROTOR:]`` (motor lag toward the speeds ``w_ss`` that the
+    ESC duty gives at the present terminal voltage; coulomb counting and one RC pair at current ``i_bat``) and
+    the wrench on the rigid body (``W_*`` layout): the four rotor thrusts along body +z at their rotor positions
+    (``ROTOR_POSITIONS_M``); the other body torques (rotor drag reaction, gyroscopic ``-w x h`` of the rotors'
+    momentum, the reaction of spinning them up, rotational damping, the translational drag's moment about the
+    centre of mass from the centre of pressure, ``tau_ext``); the other world forces (drag on the air-relative
+    velocity, ``f_ext``). Gravity is the rigid body's.
+    """
     ct = P[P_CT]
     cm = P[P_CM]
-    d = P[P_ARM]
-    jx, jy, jz, jr = P[P_JX], P[P_JY], P[P_JZ], P[P_JR]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    p, q, r = x[10], x[11], x[12]
+    jr = P[P_JR]
+    qw, qx, qy, qz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
+    p, q, r = x[X_P], x[X_Q], x[X_R]
 
     # rotors: motor lag toward the speed the ESC duty gives at the present terminal voltage
     inv_tau = P[P_INV_TAU_M]
-    w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
+    w1, w2, w3, w4 = x[X_ROTOR], x[X_ROTOR + 1], x[X_ROTOR + 2], x[X_ROTOR + 3]
     d1 = (w_ss[0] - w1) * inv_tau
     d2 = (w_ss[1] - w2) * inv_tau
     d3 = (w_ss[2] - w3) * inv_tau
     d4 = (w_ss[3] - w4) * inv_tau
-    dx[13] = d1
-    dx[14] = d2
-    dx[15] = d3
-    dx[16] = d4
+    dx[X_ROTOR] = d1
+    dx[X_ROTOR + 1] = d2
+    dx[X_ROTOR + 2] = d3
+    dx[X_ROTOR + 3] = d4
     # spin signs s = (-1, +1, -1, +1): rotor momentum h = sum s_i w_i, drag reaction -s_i C_M w_i^2
     h = -w1 + w2 - w3 + w4
     hdot = -d1 + d2 - d3 + d4
     s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-    yaw_drag = cm * (s1 - s2 + s3 - s4)
-    f1, f2, f3, f4 = ct * s1, ct * s2, ct * s3, ct * s4
-    thrust = f1 + f2 + f3 + f4
-
-    # rotation matrix body -> world
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qw * qz)
-    r02 = 2 * (qx * qz + qw * qy)
-    r10 = 2 * (qx * qy + qw * qz)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qw * qx)
-    r20 = 2 * (qx * qz - qw * qy)
-    r21 = 2 * (qy * qz + qw * qx)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
+    wrench[W_THRUST] = ct * s1
+    wrench[W_THRUST + 1] = ct * s2
+    wrench[W_THRUST + 2] = ct * s3
+    wrench[W_THRUST + 3] = ct * s4
 
     # translational drag on the air-relative velocity (world frame)
-    vax = x[3] - wind[0]
-    vay = x[4] - wind[1]
-    vaz = x[5] - wind[2]
+    vax = x[X_VEL] - wind[0]
+    vay = x[X_VEL + 1] - wind[1]
+    vaz = x[X_VEL + 2] - wind[2]
     speed = math.sqrt(vax * vax + vay * vay + vaz * vaz)
     k = P[P_DRAG_LIN] + P[P_DRAG_QUAD] * speed
     fdx, fdy, fdz = -k * vax, -k * vay, -k * vaz
+    wrench[W_FORCE] = fdx + f_ext[0]
+    wrench[W_FORCE + 1] = fdy + f_ext[1]
+    wrench[W_FORCE + 2] = fdz + f_ext[2]
 
-    dx[0] = x[3]
-    dx[1] = x[4]
-    dx[2] = x[5]
-    im = P[P_INV_MASS]
-    dx[3] = (r02 * thrust + fdx + f_ext[0]) * im
-    dx[4] = (r12 * thrust + fdy + f_ext[1]) * im
-    dx[5] = (r22 * thrust + fdz + f_ext[2]) * im - P[P_G]
-
-    # drag force in body frame, acting at the centre of pressure (0, 0, cop): torque = r x F
+    # drag force in body frame (first two columns of R^T), acting at the centre of pressure (0, 0, cop): r x F
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
     fbx = r00 * fdx + r10 * fdy + r20 * fdz
     fby = r01 * fdx + r11 * fdy + r21 * fdz
     cop = P[P_COP]
-    tdx = -cop * fby
-    tdy = cop * fbx
 
-    # body torques: rotors (eq. 4/7), gyroscopic -w x h (eq. 5, physical sign), spin-up reaction, drag
+    # body torques besides the thrusts' moments: gyroscopic -w x h (eq. 5, physical sign), drag at the centre
+    # of pressure, rotational damping, rotor drag reaction (eq. 7 yaw row) and spin-up reaction, external
     hz = jr * h
     rl, rq = P[P_ROT_LIN], P[P_ROT_QUAD]
-    tx = d * (f3 - f1) - q * hz + tdx - (rl + rq * abs(p)) * p + tau_ext[0]
-    ty = d * (f4 - f2) + p * hz + tdy - (rl + rq * abs(q)) * q + tau_ext[1]
-    tz = yaw_drag - jr * hdot - (rl + rq * abs(r)) * r + tau_ext[2]
-    dx[10] = (tx - (q * jz * r - r * jy * q)) * P[P_INV_JX]
-    dx[11] = (ty - (r * jx * p - p * jz * r)) * P[P_INV_JY]
-    dx[12] = (tz - (p * jy * q - q * jx * p)) * P[P_INV_JZ]
-
-    # quaternion kinematics q' = q (x) [0, w] / 2
-    dx[6] = 0.5 * (-qx * p - qy * q - qz * r)
-    dx[7] = 0.5 * (qw * p + qy * r - qz * q)
-    dx[8] = 0.5 * (qw * q - qx * r + qz * p)
-    dx[9] = 0.5 * (qw * r + qx * q - qy * p)
+    wrench[W_TORQUE] = -q * hz - cop * fby - (rl + rq * abs(p)) * p + tau_ext[0]
+    wrench[W_TORQUE + 1] = p * hz + cop * fbx - (rl + rq * abs(q)) * q + tau_ext[1]
+    wrench[W_TORQUE + 2] = cm * (s1 - s2 + s3 - s4) - jr * hdot - (rl + rq * abs(r)) * r + tau_ext[2]
 
     # battery: coulomb counting and one RC polarisation pair
     if P[P_BAT_IDEAL] > 0.5:
@@ -260,6 +270,59 @@ def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx):
 
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy")
+def rigid_body(P, x, wrench, dx):
+    """Newton-Euler for the rigid part ``x[:N_RIGID]`` under ``wrench`` (:func:`actuation`) and gravity::
+
+        m v' = R e_z sum F_i + F_other - m g e_z
+        J w' = -w x (J w) + sum r_i x F_i e_z + tau_other
+        q'   = q (x) [0, w] / 2
+
+    writes ``dx[:N_RIGID]``. This is the part a rigid-body engine (e.g. MuJoCo) replaces.
+    """
+    d = P[P_ARM]
+    jx, jy, jz = P[P_JX], P[P_JY], P[P_JZ]
+    qw, qx, qy, qz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
+    p, q, r = x[X_P], x[X_Q], x[X_R]
+    f1, f2, f3, f4 = wrench[W_THRUST], wrench[W_THRUST + 1], wrench[W_THRUST + 2], wrench[W_THRUST + 3]
+    thrust = f1 + f2 + f3 + f4
+
+    # third column of the rotation matrix body -> world: the thrust direction
+    r02 = 2 * (qx * qz + qw * qy)
+    r12 = 2 * (qy * qz - qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    dx[X_POS] = x[X_VEL]
+    dx[X_POS + 1] = x[X_VEL + 1]
+    dx[X_POS + 2] = x[X_VEL + 2]
+    im = P[P_INV_MASS]
+    dx[X_VEL] = (r02 * thrust + wrench[W_FORCE]) * im
+    dx[X_VEL + 1] = (r12 * thrust + wrench[W_FORCE + 1]) * im
+    dx[X_VEL + 2] = (r22 * thrust + wrench[W_FORCE + 2]) * im - P[P_G]
+
+    # thrusts' moments about the centre of mass (rotor positions: ROTOR_POSITIONS_M), Euler's equations
+    tx = d * (f3 - f1) + wrench[W_TORQUE]
+    ty = d * (f4 - f2) + wrench[W_TORQUE + 1]
+    tz = wrench[W_TORQUE + 2]
+    dx[X_RATE] = (tx - (q * jz * r - r * jy * q)) * P[P_INV_JX]
+    dx[X_RATE + 1] = (ty - (r * jx * p - p * jz * r)) * P[P_INV_JY]
+    dx[X_RATE + 2] = (tz - (p * jy * q - q * jx * p)) * P[P_INV_JZ]
+
+    # quaternion kinematics q' = q (x) [0, w] / 2
+    dx[X_QUAT] = 0.5 * (-qx * p - qy * q - qz * r)
+    dx[X_QUAT + 1] = 0.5 * (qw * p + qy * r - qz * q)
+    dx[X_QUAT + 2] = 0.5 * (qw * q - qx * r + qz * p)
+    dx[X_QUAT + 3] = 0.5 * (qw * r + qx * q - qy * p)
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx, wrench):
+    """:func:`derivative` with the rotors' steady speeds ``w_ss`` (from duty and voltage) and the battery
+    current given (both held over one integration step): :func:`actuation` then :func:`rigid_body`;
+    ``wrench`` (``W_LEN``) is scratch."""
+    actuation(P, x, w_ss, f_ext, tau_ext, wind, i_bat, wrench, dx)
+    rigid_body(P, x, wrench, dx)
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
     """Advance ``x`` in place by one classical RK4 step of ``dt`` seconds; ``work`` is (6, 19) scratch.
 
@@ -268,26 +331,35 @@ def rk4_step(P, x, duty, f_ext, tau_ext, wind, dt, work):
     millisecond, and it saves three table look-ups per step). The quaternion is renormalised and rotor
     speeds kept inside their limits afterwards (both only undo round-off of the integrator).
     """
-    n = x.shape[0]
-    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     v_bat, i_bat = battery_terminal(P, x)
     w_ss = work[5, :4]
     for i in range(4):
         w_ss[i] = rotor_speed_from_duty(P, duty[i], v_bat)
-    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, k1)
+    rk4_step_at_speeds(P, x, w_ss, i_bat, f_ext, tau_ext, wind, dt, work)
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def rk4_step_at_speeds(P, x, w_ss, i_bat, f_ext, tau_ext, wind, dt, work):
+    """:func:`rk4_step` with the rotors' commanded steady speeds ``w_ss`` (rad/s, the ESC bypassed) and the
+    battery current ``i_bat`` (A) given; ``work`` is (6, 19) scratch whose row 5 from column 4 on is used."""
+    n = x.shape[0]
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    wr = work[5, 4:4 + W_LEN]
+    derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, k1, wr)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k1[i]
-    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k2)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k2, wr)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k2[i]
-    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k3)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k3, wr)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
-    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k4)
+    derivative_at_voltage(P, xt, w_ss, f_ext, tau_ext, wind, i_bat, k4, wr)
     for i in range(n):
         x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-    for i in range(6, 10):
+    q0, q1, q2, q3 = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
+    qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    for i in range(X_QUAT, X_QUAT + 4):
         x[i] /= qn
     for i in range(4):
         x[X_ROTOR + i] = min(max(x[X_ROTOR + i], P[P_WMIN]), P[P_WMAX])
@@ -307,7 +379,7 @@ def quat_to_euler(qw, qx, qy, qz):
 def euler_from_state(x: np.ndarray) -> np.ndarray:
     """(roll, pitch, yaw) rad of one state vector or of an (N, 19) array of states."""
     x = np.asarray(x)
-    qw, qx, qy, qz = (x[..., 6 + i] for i in range(4))
+    qw, qx, qy, qz = (x[..., X_QUAT + i] for i in range(4))
     roll = np.arctan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
     pitch = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1, 1))
     yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
@@ -338,9 +410,13 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 class Plant:
-    """Convenience wrapper for tests and scripts: ``Plant(params).step(x, duty, dt)``.
+    """The truth model for scripts and tests: ``Plant(params).step(x, duty, dt_s)``.
 
-    The simulator calls the kernels directly; this class only keeps scratch arrays.
+    Three ways to drive the rotors, each held over the step: ESC duty (per mille, eq. 12 at the battery's
+    terminal voltage: what the flight controller sends), commanded rotor speeds (rad/s: the ESC and the
+    battery's voltage bypassed, motor lag kept) or commanded rotor thrusts (N, ``C_T w^2``). All return the
+    new state and leave the input unchanged; the battery drains in every case. The simulator calls the
+    compiled kernels directly; this class only keeps scratch arrays.
     """
 
     def __init__(self, params: Params, *, mass_scale: float = 1.0, drag_scale: float = 1.0) -> None:
@@ -349,21 +425,48 @@ class Plant:
         self._work = np.zeros((6, N_STATE))
         self._zero3 = np.zeros(3)
 
-    def derivative(self, x, duty, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
-        dx = np.zeros(N_STATE)
+    def _inputs(self, f_ext, tau_ext, wind):
         z = self._zero3
-        derivative(self.P, np.asarray(x, float), np.asarray(duty, float), z if f_ext is None else f_ext,
-                   z if tau_ext is None else tau_ext, z if wind is None else wind, dx)
+        return tuple(z if v is None else np.asarray(v, dtype=float) for v in (f_ext, tau_ext, wind))
+
+    def derivative(self, x, duty, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        """dx/dt (19,) at state ``x`` under ESC ``duty`` (4,)."""
+        dx = np.zeros(N_STATE)
+        derivative(self.P, np.asarray(x, float), np.asarray(duty, float), *self._inputs(f_ext, tau_ext, wind), dx)
         return dx
 
+    def wrench(self, x, duty, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        """The shared models' wrench on the rigid body at ``x`` (``W_*`` layout; :func:`actuation`)."""
+        x = np.asarray(x, float)
+        v_bat, i_bat = battery_terminal(self.P, x)
+        w_ss = np.array([rotor_speed_from_duty(self.P, float(d), v_bat) for d in duty])
+        out, dx = np.zeros(W_LEN), np.zeros(N_STATE)
+        actuation(self.P, x, w_ss, *self._inputs(f_ext, tau_ext, wind), i_bat, out, dx)
+        return out
+
     def step(self, x, duty, dt_s, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
-        """One RK4 step of ``dt_s``; returns the new state (the input is not modified)."""
+        """One RK4 step of ``dt_s`` under ESC ``duty`` (4,), per mille."""
         x = np.array(x, dtype=float)
-        z = self._zero3
-        rk4_step(self.P, x, np.asarray(duty, float), z if f_ext is None else np.asarray(f_ext, float),
-                 z if tau_ext is None else np.asarray(tau_ext, float),
-                 z if wind is None else np.asarray(wind, float), dt_s, self._work)
+        rk4_step(self.P, x, np.asarray(duty, float), *self._inputs(f_ext, tau_ext, wind), dt_s, self._work)
         return x
+
+    def step_rotor_speeds(self, x, rotor_speeds_rad_s, dt_s, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        """One RK4 step with the rotors driven toward ``rotor_speeds_rad_s`` (4,) (clamped to the rotor limits)."""
+        x = np.array(x, dtype=float)
+        w = np.asarray(rotor_speeds_rad_s, dtype=float)
+        if w.shape != (4,) or not np.all(np.isfinite(w)):
+            raise ConfigError(f"rotor speeds must be four finite numbers (rad/s), got {rotor_speeds_rad_s!r}")
+        w = np.clip(w, self.P[P_WMIN], self.P[P_WMAX])
+        _, i_bat = battery_terminal(self.P, x)
+        rk4_step_at_speeds(self.P, x, w, i_bat, *self._inputs(f_ext, tau_ext, wind), dt_s, self._work)
+        return x
+
+    def step_rotor_thrusts(self, x, rotor_thrusts_n, dt_s, f_ext=None, tau_ext=None, wind=None) -> np.ndarray:
+        """One RK4 step with the rotors driven toward the speeds that give ``rotor_thrusts_n`` (4,), N (>= 0)."""
+        f = np.asarray(rotor_thrusts_n, dtype=float)
+        if f.shape != (4,) or not np.all(np.isfinite(f)) or np.any(f < 0):
+            raise ConfigError(f"rotor thrusts must be four finite numbers >= 0 (N), got {rotor_thrusts_n!r}")
+        return self.step_rotor_speeds(x, np.sqrt(f / self.P[P_CT]), dt_s, f_ext, tau_ext, wind)
 
     def duty_for_rotor_speeds(self, w_rad_s, voltage_v) -> np.ndarray:
         return np.array([duty_from_rotor_speed(self.P, float(w), float(voltage_v)) for w in w_rad_s])

@@ -11,7 +11,15 @@ loop fires on an exact tick and nothing drifts. Order inside base tick k (time t
 3. inner tick: rate PID on the filtered gyro -> torques -> inverse mixer -> rotor thrust limits ->
    rotor speeds -> ESC duty (eq. 12, measured or calibration voltage);
 4. log row on inner ticks (true state and flight-controller signals);
-5. plant tick: one RK4 step t_k -> t_k + 1/plant_hz with the duty held, disturbances applied.
+5. plant tick: the plant backend advances the state t_k -> t_k + 1/plant_hz with the duty held, disturbances
+   applied (``io``: external force, torque, wind for this step), then collisions jump the body rates.
+
+The plant is a backend (``sim.backends``) behind the state vector ``x`` (``model.state`` layout), chosen by
+``kind``: ``PLANT_COMPILED`` steps the numba rigid body (``model.plant.rk4_step``) inline; ``PLANT_NATIVE``
+calls a compiled step by its address (``sim.native``: e.g. MuJoCo); ``PLANT_PYTHON`` returns to the caller at
+the plant tick (``C[C_PENDING]`` = the tick to resume at) so that Python code steps the plant, then
+:func:`after_plant_step` and the next ``advance`` call go on. Everything else here (IMU, filter, rate PID,
+mixer, ESC, link delivery, disturbance schedule) is the same for every backend.
 """
 
 from __future__ import annotations
@@ -29,11 +37,19 @@ from ..model.plant import (
     P_CT,
     P_FMAX,
     P_FMIN,
+    X_POS,
+    X_QUAT,
+    X_RATE,
+    X_ROTOR,
+    X_SOC,
+    X_VZ,
+    X_Z,
     battery_terminal,
     duty_from_rotor_speed,
     quat_to_euler,
     rk4_step,
 )
+from .native import call_plant_step
 
 # ---- flight-controller parameter vector F ----------------------------------------------------------
 F_GAINS = 0  # 9: kp, ki, kd for roll, pitch, yaw
@@ -44,7 +60,7 @@ F_DMEAS = 14
 F_VCOMP = 15
 F_VCAL = 16
 F_SALPHA = 17
-F_NOISE_STD = 18  # 9: gyro x3, attitude x3, z, vz, voltage
+F_NOISE_STD = 18  # 9, in measure_true's order: attitude x3, gyro x3, z, vz, voltage
 F_NOISE_ON = 27
 F_DT_PLANT = 28
 F_BASE_HZ = 29
@@ -67,7 +83,14 @@ S_LEN = 40
 
 # ---- counters C (int64) ------------------------------------------------------------------------------
 C_LOG_N, C_NOISE_I, C_WIND_I, C_Q_HEAD, C_Q_TAIL, C_IMU_TICKS, C_PLANT_TICKS, C_INNER_TICKS = range(8)
-C_LEN = 8
+C_PENDING = 8  # PLANT_PYTHON: base tick to resume at after the caller's plant step (0: none pending)
+C_LEN = 9
+
+# ---- plant backends (sim.backends.PlantKind) ---------------------------------------------------------
+PLANT_COMPILED, PLANT_NATIVE, PLANT_PYTHON = 0, 1, 2
+# ---- plant inputs of the current step, io: [f_ext world N (3), tau_ext body N m (3), wind world m/s (3)] ----
+IO_FORCE, IO_TORQUE, IO_WIND = 0, 3, 6
+IO_LEN = 9
 
 # ---- command queue rows Q: [arrival_t, mode, s0, s1, s2, thrust] ------------------------------------
 Q_LEN = 6
@@ -94,15 +117,15 @@ def _battery_voltage(P, x):
 @numba.njit(cache=True, error_model="numpy")
 def measure_true(P, x, out):
     """The 9 measured channels of the state, noise-free: roll, pitch, yaw, p, q, r, z, vz, voltage."""
-    roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
+    roll, pitch, yaw = quat_to_euler(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3])
     out[0] = roll
     out[1] = pitch
     out[2] = yaw
-    out[3] = x[10]
-    out[4] = x[11]
-    out[5] = x[12]
-    out[6] = x[2]
-    out[7] = x[5]
+    out[3] = x[X_RATE]
+    out[4] = x[X_RATE + 1]
+    out[5] = x[X_RATE + 2]
+    out[6] = x[X_Z]
+    out[7] = x[X_VZ]
     out[8] = _battery_voltage(P, x)
 
 
@@ -128,8 +151,8 @@ def imu_sample(P, F, S, x_now, x_prev, frac, noise_row, raw, tmp, xi):
     if frac > 0.0:
         for i in range(N_STATE):
             xi[i] = x_prev[i] + frac * (x_now[i] - x_prev[i])
-        qn = math.sqrt(xi[6] ** 2 + xi[7] ** 2 + xi[8] ** 2 + xi[9] ** 2)
-        for i in range(6, 10):
+        qn = math.sqrt(xi[X_QUAT] ** 2 + xi[X_QUAT + 1] ** 2 + xi[X_QUAT + 2] ** 2 + xi[X_QUAT + 3] ** 2)
+        for i in range(X_QUAT, X_QUAT + 4):
             xi[i] /= qn
         measure_true(P, xi, tmp)
     else:
@@ -185,13 +208,46 @@ def inner_loop(P, F, S, tau, f):
         S[S_DUTY + i] = duty_from_rotor_speed(P, w, v_used)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def plant_inputs(events, C, wind, t, io):
+    """The plant step's held inputs at time ``t`` into ``io``: scheduled torques and forces, this tick's wind."""
+    for j in range(6):
+        io[j] = 0.0
+    for e in range(events.shape[0]):
+        kind = int(events[e, 0])
+        if events[e, 1] <= t + 1e-12 and t < events[e, 2] - 1e-12:
+            if kind == EV_TORQUE:
+                for j in range(3):
+                    io[IO_TORQUE + j] += events[e, 3 + j]
+            elif kind == EV_FORCE:
+                for j in range(3):
+                    io[IO_FORCE + j] += events[e, 3 + j]
+    wrow = C[C_WIND_I] % wind.shape[0]
+    for j in range(3):
+        io[IO_WIND + j] = wind[wrow, j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def after_plant_step(x, C, events, t_end):
+    """Book a plant step that ended at ``t_end``; collisions due by then jump the body rates (once each)."""
+    C[C_WIND_I] += 1
+    C[C_PLANT_TICKS] += 1
+    for e in range(events.shape[0]):
+        if int(events[e, 0]) == EV_RATE_JUMP and events[e, 6] < 0.5 and events[e, 1] <= t_end + 1e-12:
+            for j in range(3):
+                x[X_RATE + j] += events[e, 3 + j]
+            events[e, 6] = 1.0
+
+
 @numba.njit(cache=True, fastmath=True, error_model="numpy")
-def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
-    """Run base ticks k0 <= k < k1. Mutates x, x_prev, S, C, queue (head), events (done flags), log.
+def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log, kind, fn_addr, ctx, io):
+    """Run base ticks k0 <= k < k1. Mutates x, x_prev, S, C, queue (head), events (done flags), log, io.
 
     ``noise`` is (n, 9) standard normals consumed one row per IMU tick from C[C_NOISE_I]; ``wind`` is
     (m, 3) world wind (m/s) consumed one row per plant tick from C[C_WIND_I] (both wrap around).
-    Returns the number of commands delivered in this call.
+    ``kind`` is the plant backend's (``PLANT_*``); ``fn_addr``, ``ctx`` its native step and context
+    (``PLANT_NATIVE`` only). With ``PLANT_PYTHON`` the call returns at the first plant tick with ``io``
+    and ``x_prev`` set and ``C[C_PENDING]`` the tick to resume at. Returns the number of commands delivered.
     """
     base_hz = F[F_BASE_HZ]
     plant_div = int(F[F_PLANT_DIV])
@@ -205,9 +261,9 @@ def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
     tau = np.empty(3)
     fr = np.empty(4)
     work = np.empty((6, N_STATE))
-    f_ext = np.zeros(3)
-    tau_ext = np.zeros(3)
-    wnd = np.zeros(3)
+    f_ext = io[IO_FORCE:IO_FORCE + 3]
+    tau_ext = io[IO_TORQUE:IO_TORQUE + 3]
+    wnd = io[IO_WIND:IO_WIND + 3]
     qn = queue.shape[0]
     delivered = 0
     for k in range(k0, k1):
@@ -238,75 +294,48 @@ def advance(P, F, x, x_prev, S, C, k0, k1, queue, events, noise, wind, log):
             C[C_INNER_TICKS] += 1
         # 4. log (the state is at t_k on plant ticks; log ticks are plant ticks by construction)
         if k % log_div == 0 and C[C_LOG_N] < log.shape[0]:
-            n = C[C_LOG_N]
-            roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
-            log[n, 0] = t
-            log[n, 1] = roll
-            log[n, 2] = pitch
-            log[n, 3] = yaw
-            log[n, 4] = x[10]
-            log[n, 5] = x[11]
-            log[n, 6] = x[12]
-            log[n, 7] = x[2]
-            log[n, 8] = x[5]
-            for j in range(4):
-                log[n, 9 + j] = x[13 + j]
-            log[n, 13] = _battery_voltage(P, x)
-            log[n, 14] = x[17]
-            for j in range(9):
-                log[n, 15 + j] = S[S_MEAS + j]
-            for j in range(5):
-                log[n, 24 + j] = S[S_SETPOINT + j]
-            for j in range(3):
-                log[n, 29 + j] = S[S_TORQUE + j]
-            for j in range(4):
-                log[n, 32 + j] = S[S_DUTY + j]
-            log[n, 36] = x[0]
-            log[n, 37] = x[1]
+            log_row(P, x, S, t, log[C[C_LOG_N]])
             C[C_LOG_N] += 1
         # 5. plant
         if k % plant_div == 0:
-            for j in range(3):
-                f_ext[j] = 0.0
-                tau_ext[j] = 0.0
-            for e in range(events.shape[0]):
-                kind = int(events[e, 0])
-                if kind == EV_TORQUE and events[e, 1] <= t + 1e-12 and t < events[e, 2] - 1e-12:
-                    for j in range(3):
-                        tau_ext[j] += events[e, 3 + j]
-                elif kind == EV_FORCE and events[e, 1] <= t + 1e-12 and t < events[e, 2] - 1e-12:
-                    for j in range(3):
-                        f_ext[j] += events[e, 3 + j]
-            wrow = C[C_WIND_I] % wind.shape[0]
-            for j in range(3):
-                wnd[j] = wind[wrow, j]
+            plant_inputs(events, C, wind, t, io)
             for j in range(N_STATE):
                 x_prev[j] = x[j]
             duty = S[S_DUTY:S_DUTY + 4]
-            rk4_step(P, x, duty, f_ext, tau_ext, wnd, dt, work)
-            C[C_WIND_I] += 1
-            C[C_PLANT_TICKS] += 1
-            t_end = t + dt
-            for e in range(events.shape[0]):  # collisions: instantaneous body-rate jumps
-                if int(events[e, 0]) == EV_RATE_JUMP and events[e, 6] < 0.5 and events[e, 1] <= t_end + 1e-12:
-                    for j in range(3):
-                        x[10 + j] += events[e, 3 + j]
-                    events[e, 6] = 1.0
+            if kind == PLANT_COMPILED:
+                rk4_step(P, x, duty, f_ext, tau_ext, wnd, dt, work)
+            elif kind == PLANT_NATIVE:
+                call_plant_step(fn_addr, P, x, duty, f_ext, tau_ext, wnd, dt, ctx)
+            else:  # PLANT_PYTHON: the caller steps the plant, then after_plant_step, then resumes at k + 1
+                C[C_PENDING] = k + 1
+                return delivered
+            after_plant_step(x, C, events, t + dt)
     return delivered
 
 
-_WARM = False
-
-
-def warmup() -> None:
-    """Load (or compile) the kernels once per process, so run timings do not include the JIT."""
-    global _WARM
-    if _WARM:
-        return
-    from ..control.pid import pid3
-    from ..params import Params
-    from .vehicle import VehicleSim
-
-    VehicleSim(Params(), duration_hint_s=0.01).advance_ticks(2 * 20)
-    pid3(np.zeros((3, 4)), np.zeros((3, 3)), 1.0, 1.0, 1.0, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    _WARM = True
+@numba.njit(cache=True, error_model="numpy")
+def log_row(P, x, S, t, row):
+    """One log row (``LOG_COLUMNS``): true state at ``t`` and the flight controller's signals."""
+    roll, pitch, yaw = quat_to_euler(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3])
+    row[0] = t
+    row[1] = roll
+    row[2] = pitch
+    row[3] = yaw
+    for j in range(3):
+        row[4 + j] = x[X_RATE + j]
+    row[7] = x[X_Z]
+    row[8] = x[X_VZ]
+    for j in range(4):
+        row[9 + j] = x[X_ROTOR + j]
+    row[13] = _battery_voltage(P, x)
+    row[14] = x[X_SOC]
+    for j in range(9):
+        row[15 + j] = S[S_MEAS + j]
+    for j in range(5):
+        row[24 + j] = S[S_SETPOINT + j]
+    for j in range(3):
+        row[29 + j] = S[S_TORQUE + j]
+    for j in range(4):
+        row[32 + j] = S[S_DUTY + j]
+    row[36] = x[X_POS]
+    row[37] = x[X_POS + 1]

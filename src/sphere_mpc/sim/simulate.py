@@ -16,9 +16,10 @@ from ..atomic import atomic_write_text
 from ..control.base import Command, CommandMode, Controller
 from ..params import Params
 from . import kernel as K
+from .backends import PlantBackend
 from .link import LinkChannel
 from .scenarios import Scenario
-from .vehicle import VehicleSim
+from .vehicle import VehicleSim, warmup
 
 
 @dataclass
@@ -138,25 +139,29 @@ def safe_command(params: Params, cmd: Command) -> tuple[Command, bool]:
     return cmd, False
 
 
-def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimResult:
+def simulate(params: Params, controller: Controller, scenario: Scenario, *, plant: PlantBackend | None = None,
+             log_rate_hz: float | None = None) -> SimResult:
     """Run ``scenario`` with ``controller`` on the simulated vehicle and link; returns a SimResult.
 
     The outer controller runs at ``timing.outer_rate_hz`` and sees the flight controller's filtered
     measurement; its command crosses a :class:`LinkChannel` (latency, loss) to the flight controller.
-    Same params, controller and scenario (seed included) -> identical output.
+    ``plant`` is the plant backend (:mod:`.backends`; default the compiled rigid body, a new one per run);
+    ``log_rate_hz`` the rate of the logged time series (a divisor of the plant rate; default the inner loop's
+    rate), on which the metrics are computed. Same params, controller, scenario (seed included) and backend ->
+    identical output.
     """
     if scenario.battery_soc_initial is not None:
         params = replace(params, battery=replace(params.battery, soc_initial=scenario.battery_soc_initial))
     tm = params.timing
-    K.warmup()
+    warmup()
     wall0 = time.perf_counter()
     seeds = np.random.SeedSequence(scenario.seed).spawn(2)
     veh = VehicleSim(params, seed=int(seeds[0].generate_state(1)[0]), rate_gains=controller.inner_rate_gains,
                      voltage_compensation=getattr(controller, "voltage_compensation", True),
                      mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale, initial_z_m=scenario.z_ref_m,
                      wind=scenario.wind, disturbances=scenario.all_disturbances(),
-                     log_capacity=int(scenario.duration_s * tm.inner_rate_hz) + 8,
-                     duration_hint_s=scenario.duration_s)
+                     log_capacity=int(scenario.duration_s * (log_rate_hz or tm.inner_rate_hz)) + 8,
+                     duration_hint_s=scenario.duration_s, backend=plant, log_rate_hz=log_rate_hz)
     link = LinkChannel(scenario.latency_s, scenario.loss, np.random.default_rng(seeds[1]))
     controller.reset()
     controller.set_input_delay(scenario.latency_s)
@@ -182,7 +187,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimR
             if arrival is not None:
                 veh.push_command(cmd, arrival)
             veh.advance_ticks(outer_div)
-            if not math.isfinite(veh.x[2] + veh.x[10]):  # NaN/inf spreads through the coupled state at once
+            if not veh.state_is_finite():
                 stop = "non-finite state"
                 break
     except KeyboardInterrupt:

@@ -1,7 +1,8 @@
-"""The flight-controller side of the loop as one object: plant + IMU + filter + rate PID + mixer + ESC.
+"""The flight-controller side of the loop as one object: IMU + filter + rate PID + mixer + ESC around a plant.
 
 ``VehicleSim`` is what ``simulate`` closes the outer controller around, and what the SITL flight
-controller runs in real time. Time advances on integer base ticks (``timing.base_rate_hz``).
+controller runs in real time. Time advances on integer base ticks (``timing.base_rate_hz``). The plant is a
+backend (:mod:`.backends`: the compiled rigid body by default).
 """
 
 from __future__ import annotations
@@ -14,8 +15,10 @@ import numpy as np
 from ..control.base import Command, CommandMode, Measurement
 from ..errors import ConfigError
 from ..model import plant as plant_mod
+from ..model import state as st
 from ..params import Params, PidGains
 from . import kernel as K
+from .backends import PlantBackend, PlantKind, RigidBody
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,25 @@ class Disturbance:
         return np.array([self.KINDS[self.kind], self.t_s, self.t_s + self.duration_s, *self.value, 0.0])
 
 
-def flight_controller_vector(params: Params, rate_gains, voltage_compensation: bool) -> np.ndarray:
+def log_divider(params: Params, log_rate_hz: float | None) -> int:
+    """Base ticks between log rows: ``log_rate_hz`` must put every row on a plant tick (a divisor of the plant
+    rate); None: the inner loop's rate (every rate-PID output is logged)."""
+    tm = params.timing
+    base = tm.base_rate_hz
+    plant_div, inner_div = base // tm.plant_rate_hz, base // tm.inner_rate_hz
+    if log_rate_hz is None:
+        return math.lcm(inner_div, plant_div)
+    ok = isinstance(log_rate_hz, int | float) and math.isfinite(log_rate_hz) and log_rate_hz > 0
+    div = base / log_rate_hz if ok else 0.0
+    if not ok or abs(div - round(div)) > 1e-9 or round(div) % plant_div:
+        pr = tm.plant_rate_hz
+        raise ConfigError(f"log rate must divide the plant rate ({pr} Hz) into whole ticks, e.g. {pr}, {pr // 5}, "
+                          f"{pr // 10} Hz; got {log_rate_hz!r}")
+    return int(round(div))
+
+
+def flight_controller_vector(params: Params, rate_gains, voltage_compensation: bool,
+                             log_rate_hz: float | None = None) -> np.ndarray:
     """Pack the flight controller's parameters (see ``kernel.F_*``)."""
     tm = params.timing
     base = tm.base_rate_hz
@@ -96,7 +117,7 @@ def flight_controller_vector(params: Params, rate_gains, voltage_compensation: b
     f[K.F_PLANT_DIV] = plant_div
     f[K.F_IMU_DIV] = base // tm.imu_rate_hz
     f[K.F_INNER_DIV] = inner_div
-    f[K.F_LOG_DIV] = math.lcm(inner_div, plant_div)
+    f[K.F_LOG_DIV] = log_divider(params, log_rate_hz)
     return f
 
 
@@ -118,7 +139,9 @@ class VehicleSim:
     mass_scale, drag_scale : perturb the plant only (Table IV).
     initial_z_m : start hovering level at this altitude.
     wind, disturbances : see :class:`Wind`, :class:`Disturbance`.
-    log_capacity : rows of the inner-rate log kept before :meth:`drain_log`.
+    log_capacity : rows of the log kept before :meth:`drain_log` (it grows when needed).
+    backend : the plant (:mod:`.backends`); default the compiled rigid body. One backend object per vehicle.
+    log_rate_hz : rate of the log rows (a divisor of the plant rate); default the inner loop's rate.
     """
 
     QUEUE_ROWS = 512
@@ -127,14 +150,23 @@ class VehicleSim:
     def __init__(self, params: Params, *, seed: int = 0, rate_gains=None, voltage_compensation: bool = True,
                  mass_scale: float = 1.0, drag_scale: float = 1.0, initial_z_m: float = 1.0,
                  wind: Wind | None = None, disturbances: tuple[Disturbance, ...] = (),
-                 log_capacity: int = 4096, duration_hint_s: float | None = None) -> None:
+                 log_capacity: int = 4096, duration_hint_s: float | None = None,
+                 backend: PlantBackend | None = None, log_rate_hz: float | None = None) -> None:
         self.params = params
         tm = params.timing
         self.base_hz = tm.base_rate_hz
         self.P = plant_mod.pack_params(params, mass_scale=mass_scale, drag_scale=drag_scale)
-        self.F = flight_controller_vector(params, rate_gains, voltage_compensation)
+        self.F = flight_controller_vector(params, rate_gains, voltage_compensation, log_rate_hz)
         self.x = plant_mod.initial_state(params, z_m=initial_z_m)
         self.x_prev = self.x.copy()
+        self.backend = backend if backend is not None else RigidBody()
+        if not isinstance(self.backend, PlantBackend):
+            raise ConfigError(f"plant backend must be a sim.backends.PlantBackend, got {type(self.backend).__name__}")
+        self.backend.bind(self.P)
+        self.backend.reset(self.x)
+        self._plant_kind = int(self.backend.kind)
+        self._native = self.backend.native_step() if self.backend.kind is PlantKind.NATIVE else (0, 0)
+        self.io = np.zeros(K.IO_LEN)
         self.S = np.zeros(K.S_LEN)
         self.C = np.zeros(K.C_LEN, dtype=np.int64)
         ss = np.random.SeedSequence(seed)
@@ -149,7 +181,7 @@ class VehicleSim:
         K.init_filter(self.P, self.x, self.S)
         for i in range(4):
             self.S[K.S_DUTY + i] = plant_mod.duty_from_rotor_speed(
-                self.P, self.x[plant_mod.X_ROTOR + i], self.S[K.S_MEAS + 8]
+                self.P, st.rotor_speeds_rad_s(self.x)[i], self.S[K.S_MEAS + 8]
                 if voltage_compensation else params.esc.calibration_voltage_v)
         self.queue = np.zeros((self.QUEUE_ROWS, K.Q_LEN))
         self.events = np.array([d.row() for d in disturbances]).reshape(-1, K.E_LEN)
@@ -220,9 +252,20 @@ class VehicleSim:
         if n_ticks <= 0:
             return 0
         self._ensure_buffers(n_ticks)
-        n = K.advance(self.P, self.F, self.x, self.x_prev, self.S, self.C, self.k, self.k + n_ticks,
-                      self.queue, self.events, self.noise, self.wind_series, self.log)
-        self.k += n_ticks
+        fn, ctx = self._native
+        k_end = self.k + n_ticks
+        n = K.advance(self.P, self.F, self.x, self.x_prev, self.S, self.C, self.k, k_end, self.queue, self.events,
+                      self.noise, self.wind_series, self.log, self._plant_kind, fn, ctx, self.io)
+        while self.C[K.C_PENDING]:  # a Python backend: step it here, then the loop goes on
+            k_next = int(self.C[K.C_PENDING])
+            self.C[K.C_PENDING] = 0
+            io, dt = self.io, self.F[K.F_DT_PLANT]
+            self.backend.step(self.x, self.S[K.S_DUTY:K.S_DUTY + 4], io[K.IO_FORCE:K.IO_FORCE + 3],
+                              io[K.IO_TORQUE:K.IO_TORQUE + 3], io[K.IO_WIND:K.IO_WIND + 3], dt)
+            K.after_plant_step(self.x, self.C, self.events, (k_next - 1) / self.base_hz + dt)
+            n += K.advance(self.P, self.F, self.x, self.x_prev, self.S, self.C, k_next, k_end, self.queue,
+                           self.events, self.noise, self.wind_series, self.log, self._plant_kind, fn, ctx, self.io)
+        self.k = k_end
         return n
 
     def advance_to(self, t_s: float) -> int:
@@ -275,9 +318,15 @@ class VehicleSim:
     def true_euler(self) -> np.ndarray:
         return plant_mod.euler_from_state(self.x)
 
+    def state_is_finite(self) -> bool:
+        """False once NaN/inf entered the plant (it spreads through the coupled state at once)."""
+        return math.isfinite(st.altitude_m(self.x) + st.body_rates_rad_s(self.x)[0])
+
     def counters(self) -> dict[str, int]:
-        return {"imu_ticks": int(self.C[K.C_IMU_TICKS]), "plant_ticks": int(self.C[K.C_PLANT_TICKS]),
-                "inner_ticks": int(self.C[K.C_INNER_TICKS]), "base_ticks": int(self.k)}
+        out = {"imu_ticks": int(self.C[K.C_IMU_TICKS]), "plant_ticks": int(self.C[K.C_PLANT_TICKS]),
+               "inner_ticks": int(self.C[K.C_INNER_TICKS]), "base_ticks": int(self.k)}
+        out.update(self.backend.stats())
+        return out
 
     def log_rows(self) -> np.ndarray:
         """The inner-rate log so far (rows, ``kernel.LOG_COLUMNS``)."""
@@ -287,3 +336,18 @@ class VehicleSim:
         rows = self.log_rows()
         self.C[K.C_LOG_N] = 0
         return rows
+
+
+_WARM = [False]
+
+
+def warmup() -> None:
+    """Load (or compile) the flight-controller and plant kernels once per process, so run timings do not
+    include the JIT."""
+    if _WARM[0]:
+        return
+    from ..control.pid import pid3
+
+    VehicleSim(Params(), duration_hint_s=0.01).advance_ticks(2 * 20)
+    pid3(np.zeros((3, 4)), np.zeros((3, 3)), 1.0, 1.0, 1.0, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    _WARM[0] = True
