@@ -202,3 +202,56 @@ def test_tilted_thrust_and_drag_forces_against_newton():
     tau = np.cross([0.0, 0.0, v.drag_center_offset_m], fb)
     J = np.array(v.inertia_kg_m2)
     assert np.allclose(dx[10:13], tau / J, rtol=1e-10, atol=1e-12)
+
+
+def test_rotor_speed_command_follows_the_motor_lag_exponential():
+    """Commanded speeds bypass the ESC: w(t) = w_c + (w0 - w_c) exp(-t / tau_m). RK4's per-step factor differs
+    from exp(-h / tau) by at most (h / tau)^5 / 120: the bound after n steps is n times that."""
+    p = ideal_params()
+    plant = Plant(p)
+    x = pm.initial_state(p, z_m=5.0)
+    w0 = x[13:17].copy()
+    w_c = w0 * np.array([1.1, 0.9, 1.05, 0.95])
+    tau = p.vehicle.motor_time_constant_s
+    per_step = (1e-3 / tau) ** 5 / 120
+    for n in range(1, 31):
+        x = plant.step_rotor_speeds(x, w_c, 1e-3)
+        exact = w_c + (w0 - w_c) * math.exp(-n * 1e-3 / tau)
+        assert np.all(np.abs(x[13:17] - exact) <= 1.01 * n * per_step * np.abs(w0 - w_c) + 1e-9)
+
+
+def test_rotor_thrust_command_of_a_quarter_weight_each_hovers():
+    p = ideal_params()
+    plant = Plant(p)
+    x0 = pm.initial_state(p, z_m=1.0)
+    per_rotor = p.vehicle.mass_kg * p.vehicle.gravity_m_s2 / 4
+    x = x0.copy()
+    for _ in range(2000):
+        x = plant.step_rotor_thrusts(x, [per_rotor] * 4, 1e-3)
+    assert np.max(np.abs(x[:13] - x0[:13])) < 1e-9
+    with pytest.raises(ValueError, match="rotor thrusts"):
+        plant.step_rotor_thrusts(x, [1.0, -1.0, 1.0, 1.0], 1e-3)
+    with pytest.raises(ValueError, match="rotor speeds"):
+        plant.step_rotor_speeds(x, [1.0, math.nan, 1.0, 1.0], 1e-3)
+
+
+def test_shared_wrench_moments_equal_the_mixer_rows():
+    """The rotor positions' moments r_i x F_i e_z (rigid body) reproduce the mixer's roll and pitch rows, and the
+    wrench's yaw torque at rest is the mixer's drag reaction row (independent: model.mixer)."""
+    from sphere_mpc.model.mixer import mixer_matrix
+
+    p = no_drag()
+    plant = Plant(p)
+    M = mixer_matrix(p.vehicle)
+    r = pm.rotor_positions_m(p.vehicle.arm_length_m)
+    moments = np.cross(r, np.array([0.0, 0.0, 1.0]))  # moment per newton of each rotor's thrust
+    assert np.allclose(moments[:, 0], M[1]) and np.allclose(moments[:, 1], M[2])
+    x = pm.initial_state(p, z_m=1.0)
+    x[13:17] = [900.0, 1000.0, 1100.0, 1050.0]
+    v = plant.terminal_voltage(x)
+    w = plant.wrench(x, plant.duty_for_rotor_speeds(x[13:17], v))
+    thrusts = w[pm.W_THRUST:pm.W_THRUST + 4]
+    assert np.allclose(thrusts, p.vehicle.thrust_coeff_n_s2 * x[13:17] ** 2, rtol=1e-12)
+    # at rest, level, steady rotors: the only body torque besides the thrusts' moments is the drag reaction
+    assert np.allclose(w[pm.W_TORQUE:pm.W_TORQUE + 2], 0.0, atol=1e-12)
+    assert w[pm.W_TORQUE + 2] == pytest.approx(M[3] @ thrusts, rel=1e-9)
