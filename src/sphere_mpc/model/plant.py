@@ -192,7 +192,7 @@ def derivative(P, x, duty, f_ext, tau_ext, wind, dx):
     derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx, np.empty(W_LEN))
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+@numba.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def actuation(P, x, w_ss, f_ext, tau_ext, wind, i_bat, wrench, dx):
     """Everything the plant does besides the rigid body, shared by every plant backend.
 
@@ -269,7 +269,7 @@ def actuation(P, x, w_ss, f_ext, tau_ext, wind, i_bat, wrench, dx):
         dx[X_VRC] = i_bat / P[P_BAT_C1] - x[X_VRC] / (P[P_BAT_R1] * P[P_BAT_C1]) if P[P_BAT_R1] > 0 else 0.0
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+@numba.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def rigid_body(P, x, wrench, dx):
     """Newton-Euler for the rigid part ``x[:N_RIGID]`` under ``wrench`` (:func:`actuation`) and gravity::
 
@@ -313,7 +313,7 @@ def rigid_body(P, x, wrench, dx):
     dx[X_QUAT + 3] = 0.5 * (qw * r + qx * q - qy * p)
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+@numba.njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def derivative_at_voltage(P, x, w_ss, f_ext, tau_ext, wind, i_bat, dx, wrench):
     """:func:`derivative` with the rotors' steady speeds ``w_ss`` (from duty and voltage) and the battery
     current given (both held over one integration step): :func:`actuation` then :func:`rigid_body`;
