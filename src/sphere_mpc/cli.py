@@ -16,12 +16,12 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .atomic import atomic_write_text, ensure_output_dir  # noqa: E402
-from .errors import ConfigError, LinkError, PhysicsWarning, SphereMpcError  # noqa: E402
+from .errors import ConfigError, LinkError, SphereMpcError  # noqa: E402
+from .params import load_params_reporting_warnings  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -91,17 +91,6 @@ def switches_from_args(args: argparse.Namespace, params) -> dict:
     }
 
 
-def load_params_cli(spec):
-    from .params import load_params
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", PhysicsWarning)
-        params = load_params(spec)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    return params
-
-
 def scenario_from_args(args: argparse.Namespace):
     from .sim import Scenario
 
@@ -134,7 +123,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import make_controller
     from .sim import simulate
 
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     scenario = scenario_from_args(args)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -183,7 +172,7 @@ def _print_summary(m: dict) -> None:
 def cmd_params(args: argparse.Namespace) -> int:
     from .params import params_to_toml
 
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     sys.stdout.write(params_to_toml(params))
     return 0
 
@@ -194,7 +183,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .experiments.plots import plot_runs
     from .sim import Scenario, simulate
 
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     out = Path(args.out)
     ensure_output_dir(out)
     sc = Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0)

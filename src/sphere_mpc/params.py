@@ -517,6 +517,19 @@ def load_params(spec: str | Path | None = None) -> Params:
     return params
 
 
+def load_params_reporting_warnings(spec: str | Path | None = None, stream=None) -> Params:
+    """:func:`load_params` for the commands: each PhysicsWarning becomes one ``warning: ...`` line on ``stream``
+    (default stderr) instead of Python's two-line warning with a source location."""
+    import sys
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PhysicsWarning)
+        params = load_params(spec)
+    for w in caught:
+        print(f"warning: {w.message}", file=stream if stream is not None else sys.stderr)
+    return params
+
+
 def params_to_toml(params: Params) -> str:
     """Print a Params back as TOML (loadable with ``load_params``); gains at Table III scale."""
 

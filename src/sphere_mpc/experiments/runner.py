@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..atomic import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
+from ..atomic import atomic_write_text
 from ..errors import ConfigError, SphereMpcError
 
 #: trial function used by the shipped studies (the real simulator)
@@ -90,8 +90,7 @@ def canonical_json(obj: Any) -> str:
 
 
 #: the source that determines a trial's result (a change to any of it must not reuse stored results)
-_RESULT_SOURCES = ("model", "control", "sim", "params.py", "errors.py", "experiments/trials.py",
-                   "experiments/metrics.py")
+_RESULT_SOURCES = ("model", "control", "sim", "params.py", "errors.py", "experiments/trials.py")
 _FINGERPRINT: str | None = None
 
 

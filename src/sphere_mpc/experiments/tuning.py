@@ -20,8 +20,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..atomic import atomic_write_text
 from ..params import Params
-from .runner import Trial, atomic_write_text
+from .runner import Trial
 from .studies import TABLE4_ROWS, ControllerSpec, StudyConfig, make_trial
 
 FAILED_COST = 90.0  # deg: what a diverged or failed training run costs

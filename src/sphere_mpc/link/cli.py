@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError, LinkError, SphereMpcError
+from ..params import load_params_reporting_warnings
 from .budget import DEFAULT_BAUD, Rates, budget_warning
 
 
@@ -68,7 +69,6 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build_sitl(args: argparse.Namespace):
     """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
-    from ..cli import load_params_cli  # the CLI's one-line PhysicsWarning form
     from .security import load_key
     from .sitl import SitlConfig, SitlFlightController
     from .transport import SerialTransport, UdpTransport, parse_host_port
@@ -87,7 +87,7 @@ def build_sitl(args: argparse.Namespace):
         raise ConfigError("--seed must be >= 0")
     if args.duration_s is not None and args.duration_s <= 0:
         raise ConfigError(f"--duration-s must be > 0 (omit it to run until Ctrl-C), got {args.duration_s:g}")
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     key = load_key(args.key) if args.key else None
     cfg = SitlConfig(params=params, key=key, latency_s=args.latency_ms / 1000.0, loss_probability=args.loss,
                      seed=args.seed, failsafe_timeout_s=args.failsafe_timeout_s,
@@ -160,7 +160,6 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_fly(args: argparse.Namespace):
-    from ..cli import load_params_cli  # the CLI's one-line PhysicsWarning form
     from ..control import make_controller
     from ..sim.scenarios import Scenario
     from .ground import FlyConfig, GroundStation
@@ -170,7 +169,7 @@ def build_fly(args: argparse.Namespace):
     kind, target = parse_connect(args.connect, allow_remote=args.allow_remote)
     if args.connect_timeout_s <= 0:
         raise ConfigError("--connect-timeout-s must be > 0")
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     scenario = Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
                         seed=args.seed)
     key = load_key(args.key) if args.key else None

@@ -48,10 +48,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..control.base import Command, CommandMode, Controller, Measurement
+from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
+from .csvlog import CsvLog
 from .security import SignatureVerifier, Verdict
-from .sitl import CsvLog
 from .wire import (
     GCS_COMPID,
     GCS_SYSID,
@@ -100,7 +101,7 @@ class FlyStats:
     stale_cycles: int = 0  # no newer ATTITUDE time stamp since the last cycle (jitter): predicted, not re-fed
     telemetry_gaps: int = 0
     vehicle_failsafe_events: int = 0
-    unsafe_commands: int = 0  # non-finite commands replaced by hover (sim.simulate.safe_command)
+    unsafe_commands: int = 0  # non-finite commands replaced by hover (control.safety.safe_command)
     voltages_v: list[float] = field(default_factory=list)
     rtts_s: list[float] = field(default_factory=list)
     clock_offsets_s: list[float] = field(default_factory=list)  # TIMESYNC: local clock - vehicle clock
@@ -376,8 +377,6 @@ class GroundStation:
 
     # ---- flight ----------------------------------------------------------------------------------------
     def fly(self) -> dict:
-        from ..sim.simulate import safe_command
-
         sc = self.cfg.scenario
         rate_hz = self.params.timing.outer_rate_hz
         period = 1.0 / rate_hz
@@ -502,7 +501,7 @@ class GroundStation:
         ax = sc.axis_index
         out: dict[str, Any] = {}
         if t.size:
-            from ..experiments.metrics import compute_metrics
+            from ..sim.metrics import compute_metrics
 
             times, _ = sc.step_schedule()
             out.update(compute_metrics(t, ref[:, 1 + ax], meas[:, ax], step_times_s=times,

@@ -21,7 +21,6 @@ Latency (one way, applied to both directions) and seeded loss are injected here,
 
 from __future__ import annotations
 
-import csv
 import math
 import select
 import time
@@ -35,6 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from ..control.base import Command, CommandMode, Measurement
 from ..errors import ConfigError
 from ..params import Params, PidGains
+from .csvlog import CsvLog
 from .security import SignatureVerifier, Verdict
 from .transport import Impairment
 from .wire import (
@@ -116,26 +116,6 @@ class _Peer:
 
 
 MAX_PARSERS = 64  # one framing state per sender address; least recently heard evicted beyond this
-
-
-class CsvLog:
-    """A line-buffered CSV file: every row reaches the OS when written (a killed process loses nothing)."""
-
-    def __init__(self, path: Path, header: list[str]) -> None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(path, "w", newline="", buffering=1, encoding="utf-8")  # noqa: SIM115
-        except OSError as exc:
-            why = exc.strerror or type(exc).__name__
-            raise ConfigError(f"--log: cannot write to the folder '{path.parent}': {why}") from None
-        self._w = csv.writer(self._fh)
-        self._w.writerow(header)
-
-    def row(self, values: list[Any]) -> None:
-        self._w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in values])
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 class SitlFlightController:

@@ -13,10 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write_text
-from ..control.base import Command, CommandMode, Controller
+from ..control.base import Controller
+from ..control.safety import safe_command
 from ..params import Params
 from . import kernel as K
 from .link import LinkChannel
+from .metrics import compute_metrics
 from .scenarios import Scenario
 from .vehicle import VehicleSim
 
@@ -76,9 +78,7 @@ class SimResult:
         return float(self.scenario.duration_s)
 
     def metrics(self) -> dict:
-        """Tracking metrics of the commanded axis plus run figures (see ``experiments.metrics``)."""
-        from ..experiments.metrics import compute_metrics
-
+        """Tracking metrics of the commanded axis plus run figures (see :mod:`sphere_mpc.sim.metrics`)."""
         ax = self.scenario.axis_index
         times, vals = self.scenario.step_schedule()
         m = compute_metrics(self.t_s, self.reference[:, 1 + ax], self.euler_rad[:, ax],
@@ -121,21 +121,6 @@ def _solve_time_stats(times_s: list[float]) -> dict:
     us = np.asarray(times_s) * 1e6
     return {"solve_time_us_median": float(np.median(us)), "solve_time_us_p99": float(np.percentile(us, 99)),
             "solve_time_us_max": float(np.max(us)), "solves": int(us.size)}
-
-
-def safe_command(params: Params, cmd: Command) -> tuple[Command, bool]:
-    """Never send NaN or out-of-limit commands: replace a non-finite one by hover, clip the thrust.
-
-    Returns (command to send, whether it had to be replaced).
-    """
-    v = params.vehicle
-    s0, s1, s2 = cmd.setpoint.tolist()
-    if not math.isfinite(s0 + s1 + s2 + cmd.thrust_n):
-        return Command(CommandMode.RATES, np.zeros(3), v.hover_thrust_n), True
-    lo, hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
-    if not lo <= cmd.thrust_n <= hi:
-        return cmd._replace(thrust_n=min(max(cmd.thrust_n, lo), hi)), False
-    return cmd, False
 
 
 def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimResult:

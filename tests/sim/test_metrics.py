@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sphere_mpc.experiments.metrics import compute_metrics
+from sphere_mpc.sim.metrics import compute_metrics
 
 
 def first_order(T=0.2, A_deg=30.0, t_step=0.5, n=200001, t_end=5.0):
