@@ -138,7 +138,7 @@ def _per_state_us(t: np.ndarray, per_state: np.ndarray) -> tuple[float, float, f
 
 def _qp_instances(params: Params, calls):
     """(x0, ref, d) of every fixed-model solve in the replay, and DAQP's first moves for them."""
-    ctrl = MpcPidController(params)
+    ctrl = MpcPidController(params, fused=False)  # the separate steps: every solve goes through mpc.solve
     ctrl.set_input_delay(LATENCY_S)
     captured = []
     real = ctrl.mpc.solve

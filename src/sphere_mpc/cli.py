@@ -57,11 +57,13 @@ def _add_params_argument(p: argparse.ArgumentParser) -> None:
 def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool = True) -> None:
     """Scenario flags. Defaults are None so that a ``--scenario-file`` value is only overridden by a flag
     the user actually gave; unset fields take :class:`~sphere_mpc.sim.Scenario`'s defaults."""
-    from .control import CONTROLLERS
+    from .control import registry
     from .sim import AXES, KINDS
 
     if with_controller:
-        p.add_argument("--controller", default="pid", choices=CONTROLLERS, help="outer controller")
+        p.add_argument("--controller", default="pid", choices=registry.names(),
+                       help="outer controller: " + "; ".join(f"{e.name}: {e.description}"
+                                                             for e in map(registry.entry, registry.names())))
     p.add_argument("--scenario", default=None, choices=KINDS, help="default: step")
     p.add_argument("--axis", default=None, choices=AXES, help="default: roll")
     p.add_argument("--angle-deg", type=float, default=None, help="step size / tracking amplitude (default 30)")
@@ -80,15 +82,28 @@ def add_switch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--relinearize", action="store_true", help="MPC: re-linearise every cycle (Alg. 2 line 5)")
 
 
-def switches_from_args(args: argparse.Namespace, params) -> dict:
-    """Ablation switches: a flag overrides the params file; absent flags keep the params' values."""
+#: switch -> (flag, the value the flag sets)
+SWITCH_FLAGS = {"delay_compensation": ("--no-delay-comp", False), "suppression": ("--no-suppression", False),
+                "voltage_compensation": ("--no-voltage-comp", False), "relinearize": ("--relinearize", True)}
+
+
+def switches_from_args(args: argparse.Namespace, params, accepted: tuple[str, ...] | None = None) -> dict:
+    """Ablation switches: a flag overrides the params file; absent flags keep the params' values.
+
+    With ``accepted`` (the controller's switches, from the registry) the result holds those only, and a flag of
+    a switch the controller does not have is a ConfigError (``--no-suppression`` with the PID changes nothing).
+    """
     m = params.mpc
-    return {
-        "delay_compensation": False if args.no_delay_comp else m.delay_compensation,
-        "suppression": False if args.no_suppression else m.suppression,
-        "voltage_compensation": False if args.no_voltage_comp else m.voltage_compensation,
-        "relinearize": True if args.relinearize else m.relinearize,
-    }
+    out = {}
+    for name, (flag, value) in SWITCH_FLAGS.items():
+        given = bool(getattr(args, flag[2:].replace("-", "_")))
+        if accepted is not None and name not in accepted:
+            if given:
+                raise ConfigError(f"{flag} does not apply to controller '{args.controller}' "
+                                  f"(its switches: {', '.join(accepted) or 'none'})")
+            continue
+        out[name] = value if given else getattr(m, name)
+    return out
 
 
 def scenario_from_args(args: argparse.Namespace):
@@ -120,20 +135,21 @@ def load_scenario_file(path_str: str) -> dict:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .control import make_controller
-    from .sim import simulate
+    from .control import registry
+    from .sim import StopReason, simulate
 
     params = load_params_reporting_warnings(args.params)
+    entry = registry.entry(args.controller)
     scenario = scenario_from_args(args)
     out = Path(args.out) if args.out else None
     if out is not None:
         ensure_output_dir(out)
-    switches = switches_from_args(args, params)
-    controller = make_controller(args.controller, params, **switches)
+    switches = switches_from_args(args, params, entry.switches)
+    controller = entry.build(params, **switches)
     result = simulate(params, controller, scenario)
     metrics = result.metrics()
     metrics["switches"] = switches
-    if result.stop_reason != "completed":
+    if result.stop_reason is not StopReason.COMPLETED:
         print(f"warning: the run stopped early: {result.stop_reason} at t={result.t_s[-1]:.3f} s "
               f"(metrics cover the run so far)", file=sys.stderr)
     if out is not None:
@@ -179,7 +195,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """30 deg roll step with every controller that exists; plot and JSON to --out."""
-    from .control import CONTROLLERS, make_controller
+    from .control import registry
     from .experiments.plots import plot_runs
     from .sim import Scenario, simulate
 
@@ -188,12 +204,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     ensure_output_dir(out)
     sc = Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0)
     results = []
-    for name in CONTROLLERS:
-        try:
-            ctrl = make_controller(name, params)
-        except ImportError:
-            continue
-        results.append(simulate(params, ctrl, sc))
+    for name in registry.names():  # a controller that cannot be built fails the command: none is dropped
+        results.append(simulate(params, registry.make_controller(name, params), sc))
     plot = plot_runs(results, out / "step30_roll.png")
     summary = {r.controller_name: _json_safe(r.metrics()) for r in results}
     atomic_write_text(out / "step30_roll.json", json.dumps(summary, indent=2) + "\n")

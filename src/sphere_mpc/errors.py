@@ -15,6 +15,10 @@ class SolverError(SphereMpcError, RuntimeError):
     """A QP solver returned a non-solved status where a solution was required."""
 
 
+class ControllerError(SphereMpcError, RuntimeError):
+    """A registered controller could not be built (e.g. its solver does not load on this machine)."""
+
+
 class LinkError(SphereMpcError, ConnectionError):
     """A transport (UDP, serial) could not be opened or failed."""
 

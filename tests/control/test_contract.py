@@ -1,11 +1,14 @@
-"""Every controller honours the one Controller contract (RotorPy-style conformance test)."""
+"""Every registered controller honours the one Controller contract (RotorPy-style conformance test).
+
+Parametrised over the registry: a controller registered before collection is covered without an edit here
+(``tests/control/test_registry.py`` shows it with a toy controller)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sphere_mpc.control import CONTROLLERS, make_controller
+from sphere_mpc.control import SWITCHES, make_controller, registry
 from sphere_mpc.control.base import Command, CommandMode, Controller, Measurement
 from sphere_mpc.errors import ConfigError
 from sphere_mpc.params import Params
@@ -19,7 +22,7 @@ def meas(t=0.0, roll=0.0, rate=0.0, volt=12.0):
     return Measurement(t, np.array([roll, 0.0, 0.0]), np.array([rate, 0.0, 0.0]), 1.0, 0.0, volt)
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", registry.names())
 def test_contract(name):
     c = _controller(name)
     assert isinstance(c, Controller)
@@ -36,7 +39,7 @@ def test_contract(name):
     assert cmds[0].setpoint[0] > 0
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", registry.names())
 def test_bad_measurement_is_rejected_and_logged(name):
     c = _controller(name)
     c.reset()
@@ -47,6 +50,20 @@ def test_bad_measurement_is_rejected_and_logged(name):
     assert c.stats.rejected_measurements == 1
     assert any("reject" in e for e in c.stats.events)
     assert good.mode == bad.mode
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_switches_are_applied_or_refused(name):
+    """A switch the registry lists for the controller reaches it (its attribute of the same name); any other is
+    refused with a one-line ConfigError, never silently ignored."""
+    accepts = registry.entry(name).switches
+    for sw in SWITCHES:
+        if sw in accepts:
+            for value in (False, True):
+                assert getattr(make_controller(name, Params(), **{sw: value}), sw) is value
+        else:
+            with pytest.raises(ConfigError, match=f"controller '{name}' has no switch {sw}"):
+                make_controller(name, Params(), **{sw: False})
 
 
 def test_unknown_controller():

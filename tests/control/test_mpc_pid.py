@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sphere_mpc import sim
 from sphere_mpc.control.base import CommandMode, Controller, Measurement
 from sphere_mpc.control.mpc import LinearMPC, MpcResult
 from sphere_mpc.control.mpc_pid import MpcPidController
@@ -96,6 +97,7 @@ def _failing(monkeypatch, c, fail_after):
         return real(*a, **k)
 
     monkeypatch.setattr(c.mpc, "solve", solve)
+    c.fused = False  # the fused fast path would not call the replaced solve
 
 
 @pytest.mark.parametrize("variant", ["mpc-pid", "mpc"])
@@ -129,6 +131,7 @@ def test_non_finite_predicted_state_falls_back(monkeypatch):
     assert c.predictor.delay_s == pytest.approx(0.03)
     good = c.update(0.0, meas(0.0), REF)
     monkeypatch.setattr(c.predictor, "predict", lambda *a, **k: np.full(8, np.nan))
+    c.fused = False  # the fused fast path would not call the replaced predict
     cmds = [c.update(0.01 * k, meas(0.01 * k), REF) for k in range(1, 5)]
     assert c.stats.fallbacks == 4
     assert all(_in_limits(params, cmd) for cmd in [good, *cmds])
@@ -186,9 +189,6 @@ def test_relinearize_mode_runs_and_matches_its_own_qp():
 
 
 # ----- closed loop on the nonlinear plant (the simulator) ----------------------------------------------------
-sim = pytest.importorskip("sphere_mpc.sim")
-
-
 def _step(params, latency_s, **sw):
     c = MpcPidController(params, **sw)
     res = sim.simulate(params, c, sim.Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=5.0,
@@ -232,8 +232,10 @@ def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
     firings included."""
     params = Params()
     rng = np.random.default_rng(4)
-    fused, plain = MpcPidController(params, variant), MpcPidController(params, variant)
-    plain.mpc.solve = plain.mpc.solve  # an instance attribute: the controller takes the separate steps
+    fused, plain = MpcPidController(params, variant), MpcPidController(params, variant, fused=False)
+    separate_solves = []
+    real_solve = fused.mpc.solve
+    fused.mpc.solve = lambda *a, **k: separate_solves.append(1) or real_solve(*a, **k)
     for c in (fused, plain):
         c.set_input_delay(0.03)
     ref = np.array([0.0, np.radians(30), 0.0, 0.0])
@@ -249,6 +251,7 @@ def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
     assert fused.mpc.counts["shortcut"] > 0 and fused.mpc.counts["daqp"] > 0
     assert fused.mpc.counts == plain.mpc.counts
     assert fused.detector.fire_count == plain.detector.fire_count > 0
+    assert not separate_solves  # fused=True: the one compiled call, never LinearMPC.solve
 
 
 # ----- re-linearised mode (Algorithm 2 line 5): the lift-vs-attitude coupling ----------------------------------

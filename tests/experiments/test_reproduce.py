@@ -238,15 +238,24 @@ def test_quick_cli_writes_a_complete_report(tmp_path):
     assert len(re.findall(r'<img[^>]+src="data:image', html)) >= 6
 
 
-def test_without_mpc_pid_the_report_says_not_tested(tmp_path, monkeypatch):
-    import sphere_mpc.experiments.pipeline as pl
+def test_a_controller_that_cannot_be_built_fails_the_run(tmp_path, monkeypatch, capsys):
+    """The comparison is what the paper is about: without MPC-PID the run fails (one line, exit 1) before any
+    trial runs, instead of reporting its claims as 'not tested'."""
+    from dataclasses import replace
 
-    monkeypatch.setattr(pl, "probe_controllers", lambda params: ({"pid"}, ["controller 'mpc-pid' is not available"]))
-    with InlineExecutor() as ex:
-        o = run_pipeline(tmp_path, TINY, None, ex, progress=False)
-    assert o.missing_controllers == ["controller 'mpc-pid' is not available"]
-    verdicts = {(c["claim"], c["params"]): c["verdict"] for c in o.claims}
-    assert verdicts[("MPC-PID has a lower angle RMSE than PID in every Table IV row", "paper-corrected")] == \
-        "not tested"
-    assert not [d for d in _stored(tmp_path) if d["trial"]["controller"] == "mpc-pid"]
-    assert "not available" in (tmp_path / "report.html").read_text()
+    from sphere_mpc.control import registry
+    from sphere_mpc.errors import ControllerError
+
+    def no_solver(params, **switches):
+        raise ImportError("No module named 'daqp'")
+
+    monkeypatch.setitem(registry._ENTRIES, "mpc-pid", replace(registry.entry("mpc-pid"), factory=no_solver))
+    with InlineExecutor() as ex, pytest.raises(ControllerError, match="controller 'mpc-pid' cannot be built"):
+        run_pipeline(tmp_path / "a", TINY, None, ex, progress=False)
+    assert not _stored(tmp_path / "a")
+    rc = cli_main(["--quick", "--workers", "1", "--no-progress", "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert err == ["sphere-mpc reproduce: error: controller 'mpc-pid' cannot be built: ImportError: "
+                   "No module named 'daqp'"]
+    assert not (tmp_path / "b" / "report.html").exists()

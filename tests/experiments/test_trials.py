@@ -12,6 +12,7 @@ from sphere_mpc.experiments.runner import InlineExecutor, RunStats, TrialStore, 
 from sphere_mpc.experiments.studies import MPC_PID, PID, make_trial
 from sphere_mpc.experiments.trials import disturbance_numbers, run_sim_trial
 from sphere_mpc.params import load_params
+from sphere_mpc.sim import StopReason
 
 
 def _trial(spec=PID, **sc):
@@ -51,7 +52,7 @@ class _Fake:
 
 
 def test_interrupted_simulation_is_never_stored(tmp_path, monkeypatch):
-    monkeypatch.setattr(sim_pkg, "simulate", lambda p, c, s: _Fake("interrupted"))
+    monkeypatch.setattr(sim_pkg, "simulate", lambda p, c, s: _Fake(StopReason.INTERRUPTED))
     store = TrialStore(tmp_path)
     with pytest.raises(KeyboardInterrupt):
         run_trials([_trial()], store, InlineExecutor(), progress=False)
@@ -59,7 +60,7 @@ def test_interrupted_simulation_is_never_stored(tmp_path, monkeypatch):
 
 
 def test_stopped_run_is_flagged_not_counted(tmp_path, monkeypatch):
-    monkeypatch.setattr(sim_pkg, "simulate", lambda p, c, s: _Fake("non-finite state"))
+    monkeypatch.setattr(sim_pkg, "simulate", lambda p, c, s: _Fake(StopReason.NON_FINITE_STATE))
     s = RunStats()
     (r,) = run_trials([_trial()], TrialStore(tmp_path), InlineExecutor(), progress=False, stats=s)
     assert r["ok"] is False and "non-finite" in r["error"] and s.computed == 1

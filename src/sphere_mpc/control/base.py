@@ -89,6 +89,9 @@ class Controller(Protocol):
     name: str
     #: gains of the flight controller's 200 Hz rate loop (roll, pitch, yaw) when mode is RATES, else None
     inner_rate_gains: tuple[PidGains, PidGains, PidGains] | None
+    #: whether the flight controller scales its commands by the battery voltage (eq. 12); the simulator and the
+    #: ground station (a vehicle parameter set before the flight) read it
+    voltage_compensation: bool
     stats: ControllerStats
 
     def reset(self) -> None:

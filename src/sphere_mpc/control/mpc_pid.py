@@ -126,14 +126,18 @@ class MpcPidController:
     ``dz''/dphi, dz''/dtheta`` in the re-linearised model (the literal Jacobian of eq. 14). Default False:
     the thrust's vertical effectiveness is frozen at the linearisation point (as the fixed model's tilt
     compensation does); with the literal Jacobian and Table III weights the MPC rolls to regulate
-    altitude and the loop overshoots / limit-cycles (docs/paper-notes.md). Implements
-    :class:`~sphere_mpc.control.base.Controller`.
+    altitude and the loop overshoots / limit-cycles (docs/paper-notes.md).
+    ``fused`` (fixed model only; the re-linearised mode always takes the separate steps): run detector, delay
+    prediction, unconstrained shortcut, Tm and the command as one compiled call (same numbers, tested). False
+    takes the separate Python steps (``predictor.predict``, ``mpc.solve``): set it to replace or wrap them,
+    e.g. in a test. Implements :class:`~sphere_mpc.control.base.Controller`.
     """
 
     def __init__(self, params: Params, variant: str = "mpc-pid", *, delay_compensation: bool | None = None,
                  suppression: bool | None = None, relinearize: bool | None = None,
                  voltage_compensation: bool | None = None, terminal_cost: bool | None = None,
-                 input_delay_s: float = 0.0, label: str | None = None, relin_lift_coupling: bool = False) -> None:
+                 input_delay_s: float = 0.0, label: str | None = None, relin_lift_coupling: bool = False,
+                 fused: bool = True) -> None:
         if variant not in VARIANTS:
             raise ConfigError(f"unknown MPC variant '{variant}' (known: {', '.join(VARIANTS)})")
         mp = params.mpc
@@ -144,6 +148,7 @@ class MpcPidController:
         self.suppression = mp.suppression if suppression is None else bool(suppression)
         self.relinearize = mp.relinearize if relinearize is None else bool(relinearize)
         self.relin_lift_coupling = bool(relin_lift_coupling)
+        self.fused = bool(fused)
         self.voltage_compensation = (mp.voltage_compensation if voltage_compensation is None
                                      else bool(voltage_compensation))
         self.inner_rate_gains = params.pid.mpc_rate_gains if variant == "mpc-pid" else None
@@ -247,8 +252,7 @@ class MpcPidController:
         mpc = self.mpc
         detect = self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t
         res = ur = cmd = None
-        if (model is None and type(mpc) is LinearMPC and mpc._fast and "solve" not in mpc.__dict__
-                and "predict" not in vars(self.predictor)):
+        if self.fused and model is None and mpc._fast:
             # fixed model: detector, delay prediction, unconstrained shortcut, Tm and the command in one compiled
             # call (DAQP when a rotor bound is violated); the same numbers as the separate steps below (tested)
             pred = self.predictor

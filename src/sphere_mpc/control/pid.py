@@ -132,9 +132,6 @@ def tilt_compensate(params: Params, thrust_n: float, roll_rad: float, pitch_rad:
 class PidController:
     """Cascaded PID baseline. Implements :class:`~sphere_mpc.control.base.Controller`."""
 
-    name = "pid"
-    voltage_compensation = True
-
     def __init__(self, params: Params, *, voltage_compensation: bool = True, label: str = "pid") -> None:
         self.params = params
         self.name = label

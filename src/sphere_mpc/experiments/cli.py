@@ -111,8 +111,6 @@ def run_reproduce(args: argparse.Namespace) -> int:
         return _fail(str(exc), 1)
     except OSError as exc:
         return _fail(f"cannot write the report under '{out}': {exc}", 2)
-    for note in outcome.missing_controllers:
-        print(f"{PROG}: warning: {note}", file=sys.stderr)
     s = outcome.stats
     print(
         f"report: {outcome.out / 'report.html'} ({outcome.wall_s:.1f} s; {s.computed} trials computed, "

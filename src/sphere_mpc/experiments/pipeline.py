@@ -44,6 +44,8 @@ from .studies import (
 from .tuning import GAIN_NAMES, TuningResult, save_tuning, tune_pid
 
 COMPARISON_SET = "paper-table2"
+#: the controllers the paper compares (registry names): each must build, or the run fails (a comparison with one
+#: side missing is not the paper's)
 KINDS = ("pid", "mpc-pid")
 
 
@@ -54,24 +56,16 @@ class Outcome:
     stats: RunStats
     report: Report
     claims: list[dict[str, Any]] = field(default_factory=list)
-    missing_controllers: list[str] = field(default_factory=list)
 
 
-def probe_controllers(params: Params) -> tuple[set[str], list[str]]:
-    """Controller kinds that can be built here, and why the others cannot."""
-    from ..control import make_controller
+def probe_controllers(params: Params) -> set[str]:
+    """Build every compared controller once, before any trial runs; one that cannot be built raises
+    (:class:`~sphere_mpc.errors.ControllerError`, one line at the CLI) instead of leaving its claims untested."""
+    from ..control import registry
 
-    ok, notes = set(), []
     for kind in KINDS:
-        try:
-            make_controller(kind, params)
-            ok.add(kind)
-        except Exception as exc:  # noqa: BLE001 - a missing controller is reported, not fatal
-            notes.append(
-                f"controller '{kind}' is not available in this build ({type(exc).__name__}: {exc}); "
-                "its rows are missing and its claims are 'not tested'"
-            )
-    return ok, notes
+        registry.make_controller(kind, params)
+    return set(KINDS)
 
 
 def load_sets(spec: str | None) -> tuple[list[Params], list[str]]:
@@ -170,19 +164,16 @@ def run_pipeline(
     stats = RunStats()
     sets, notes = load_sets(params_spec)
     notes += list(getattr(executor, "warnings", []))
-    available, cnotes = probe_controllers(sets[0])
-    notes += cnotes
+    available = probe_controllers(sets[0])
     ctx = Context(cfg=cfg, sets=sets, available=available, notes=notes)
 
     def evaluate(trials: list[Trial], desc: str) -> list[dict[str, Any]]:
         return run_trials(trials, store, executor, progress=progress, desc=desc, stats=stats)
 
-    tuned: dict[str, TuningResult] = {}
-    if "pid" in available:
-        tuned = tune_pid(sets, cfg, evaluate)
-        for name, r in tuned.items():
-            ctx.tuned[name] = r.override
-            save_tuning(r, out / "tuning" / f"{name}.json")
+    tuned: dict[str, TuningResult] = tune_pid(sets, cfg, evaluate)
+    for name, r in tuned.items():
+        ctx.tuned[name] = r.override
+        save_tuning(r, out / "tuning" / f"{name}.json")
 
     per_set: dict[str, dict[str, Study]] = {}
     ordered: list[Study] = []
@@ -319,4 +310,4 @@ def run_pipeline(
         title="sphere-mpc: does the paper's claim hold?", intro=intro, sections=sections, manifest=manifest
     )
     write_report(report, out)
-    return Outcome(out=out, wall_s=wall, stats=stats, report=report, claims=claims, missing_controllers=cnotes)
+    return Outcome(out=out, wall_s=wall, stats=stats, report=report, claims=claims)

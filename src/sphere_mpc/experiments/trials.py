@@ -97,7 +97,7 @@ def _downsample(x: np.ndarray, n: int) -> np.ndarray:
 def run_sim_trial(trial: Trial) -> dict[str, Any]:
     """Simulate ``trial`` and reduce it to numbers (the shipped studies' trial function)."""
     from ..control import make_controller
-    from ..sim import simulate
+    from ..sim import StopReason, simulate
 
     params = trial_params(trial)
     scenario = build_scenario(trial.scenario, trial.seed)
@@ -107,10 +107,10 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
         res = simulate(params, controller, scenario)
     except SphereMpcError as exc:  # a diverged or failed run is a result, not a crash
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
-    stop = str(getattr(res, "stop_reason", "completed"))
-    if stop == "interrupted":  # Ctrl-C reached the simulator: a partial run must never be stored as finished
+    stop = res.stop_reason
+    if stop is StopReason.INTERRUPTED:  # Ctrl-C reached the simulator: a partial run must never be stored finished
         raise KeyboardInterrupt
-    if stop != "completed":  # e.g. diverged: its metrics cover only part of the flight, so they do not count
+    if stop is not StopReason.COMPLETED:  # e.g. diverged: its metrics cover only part of the flight: they do not count
         out = {"ok": False, "error": f"run stopped: {stop}"}
     metrics = res.metrics()
     for k, v in metrics.items():

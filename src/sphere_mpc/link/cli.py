@@ -145,7 +145,11 @@ def run_sitl(args: argparse.Namespace) -> int:
 # ---- fly ----------------------------------------------------------------------------------------------
 def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", required=True, metavar="udp:HOST:PORT|serial:DEVICE:BAUD")
-    parser.add_argument("--controller", choices=("pid", "mpc-pid"), default="mpc-pid")
+    from ..control import CommandMode, registry
+
+    # the link carries body-rate setpoints (SET_ATTITUDE_TARGET) to the vehicle's rate loop
+    parser.add_argument("--controller", choices=registry.names(CommandMode.RATES), default="mpc-pid",
+                        help="outer controller (those that command body rates)")
     parser.add_argument("--scenario", choices=("hover", "step", "tracking", "disturbance"), default="step")
     parser.add_argument("--angle-deg", type=_finite_number, default=30.0)
     parser.add_argument("--axis", choices=("roll", "pitch", "yaw"), default="roll")
@@ -160,7 +164,7 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_fly(args: argparse.Namespace):
-    from ..control import make_controller
+    from ..control import registry
     from ..sim.scenarios import Scenario
     from .ground import FlyConfig, GroundStation
     from .security import load_key
@@ -175,7 +179,7 @@ def build_fly(args: argparse.Namespace):
     key = load_key(args.key) if args.key else None
     if params.mpc.max_solve_time_s is None:  # real time: a step slower than 80 % of the period is a time-out
         params = replace(params, mpc=replace(params.mpc, max_solve_time_s=0.8 / params.timing.outer_rate_hz))
-    controller = make_controller(args.controller, params)
+    controller = registry.make_controller(args.controller, params)
     warning = None
     if kind == "udp":
         host, port = target
@@ -197,7 +201,7 @@ def build_fly(args: argparse.Namespace):
 
 
 def run_fly(args: argparse.Namespace) -> int:
-    from .ground import ConnectError
+    from .ground import ConnectError, FlyStopReason
 
     prog = "sphere-mpc fly"
     try:
@@ -231,7 +235,7 @@ def run_fly(args: argparse.Namespace) -> int:
         for k, v in result.items():
             print(f"{k}: {v}")
         sys.stdout.flush()
-    return 1 if result["stop_reason"] == "link closed" else 0
+    return 1 if result["stop_reason"] is FlyStopReason.LINK_CLOSED else 0
 
 
 def main(argv: list[str] | None = None) -> int:

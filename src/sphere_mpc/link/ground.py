@@ -36,6 +36,7 @@ detected before anything is flown.
 
 from __future__ import annotations
 
+import enum
 import math
 import select
 import statistics
@@ -85,6 +86,15 @@ class FlyConfig:
     serial_idle_flush_s: float = 0.02
     phase_lock_s: float = 1.0  # telemetry observed before the flight to phase-lock the loop to it
     phase_margin_s: float = 0.0005
+
+
+class FlyStopReason(enum.StrEnum):
+    """Why ``fly`` ended (a str: the JSON result and the event log show the value)."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
+    LINK_CLOSED = "link closed"  # the port closed mid-flight
+    STOPPED = "stopped"  # stop() from another thread
 
 
 @dataclass
@@ -272,7 +282,7 @@ class GroundStation:
         for axis, g in enumerate(gains):
             for k, v in enumerate((g.kp, g.ki, g.kd)):
                 want[RATE_GAIN_PARAM_IDS[3 * axis + k]] = float(v)
-        want[VOLTAGE_COMP_PARAM_ID] = 1.0 if getattr(self.controller, "voltage_compensation", True) else 0.0
+        want[VOLTAGE_COMP_PARAM_ID] = 1.0 if self.controller.voltage_compensation else 0.0
         return want
 
     def connect(self) -> None:
@@ -394,7 +404,7 @@ class GroundStation:
         meas_rec: list[np.ndarray] = []
         z_rec: list[float] = []
         last_state = "fresh"
-        stop_reason = "completed"
+        stop_reason = FlyStopReason.COMPLETED
         t_start = self.phase_locked_start(period)
         next_ts = next_hb = t_start
         k = 0
@@ -473,14 +483,14 @@ class GroundStation:
                                       solve_s * 1e6, rtt])
                 k += 1
         except KeyboardInterrupt:
-            stop_reason = "interrupted"
+            stop_reason = FlyStopReason.INTERRUPTED
         except LinkError as exc:
             if isinstance(exc, ConnectError) or "closed" not in str(exc):
                 raise
-            stop_reason = "link closed"
+            stop_reason = FlyStopReason.LINK_CLOSED
             self.event("link closed", str(exc))
         if self._stop:
-            stop_reason = "stopped"
+            stop_reason = FlyStopReason.STOPPED
         self.event("flight end", stop_reason)
         self.close_logs()
         self._flight_s = min(k, n_cycles) * period  # flight time covered (skipped cycles included)
@@ -496,7 +506,7 @@ class GroundStation:
 
     # ---- result ----------------------------------------------------------------------------------------
     def _result(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray, z: np.ndarray,
-                stop_reason: str) -> dict:
+                stop_reason: FlyStopReason) -> dict:
         sc = self.cfg.scenario
         ax = sc.axis_index
         out: dict[str, Any] = {}

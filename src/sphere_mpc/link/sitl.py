@@ -21,6 +21,7 @@ Latency (one way, applied to both directions) and seeded loss are injected here,
 
 from __future__ import annotations
 
+import enum
 import math
 import select
 import time
@@ -52,8 +53,18 @@ from .wire import (
 )
 
 COMMAND_TYPES = {"SET_ATTITUDE_TARGET", "PARAM_SET", "COMMAND_LONG"}
-MODE_STATUS = {"standby": mavlink2.MAV_STATE_STANDBY, "active": mavlink2.MAV_STATE_ACTIVE,
-               "failsafe": mavlink2.MAV_STATE_CRITICAL}
+
+
+class SitlMode(enum.StrEnum):
+    """The flight controller's mode (module docstring); a str: logs and the report show the value."""
+
+    STANDBY = "standby"
+    ACTIVE = "active"
+    FAILSAFE = "failsafe"
+
+
+MODE_STATUS = {SitlMode.STANDBY: mavlink2.MAV_STATE_STANDBY, SitlMode.ACTIVE: mavlink2.MAV_STATE_ACTIVE,
+               SitlMode.FAILSAFE: mavlink2.MAV_STATE_CRITICAL}
 
 
 @dataclass
@@ -147,7 +158,7 @@ class SitlFlightController:
         self.peers: dict[Any, _Peer] = {}
         self.monitors: dict[Any, _Peer] = {}
         self.stats = SitlStats()
-        self.mode = "standby"
+        self.mode = SitlMode.STANDBY
         self.mode_since_s = 0.0
         self.last_command_s: float | None = None
         self.last_command = Command(CommandMode.RATES, np.zeros(3), self.params.vehicle.hover_thrust_n)
@@ -228,7 +239,7 @@ class SitlFlightController:
                     self._handle(frame, peer, now)
                 self._check_failsafe(now)
                 if now >= next_hold:
-                    if self.mode != "active":
+                    if self.mode is not SitlMode.ACTIVE:
                         self._fly_hold(now)
                     next_hold = _next_deadline(next_hold, hold_period, now)
                 if now >= next_telem:
@@ -369,14 +380,14 @@ class SitlFlightController:
         self.stats.commands_accepted += 1
         self.last_command_s = now
         self.last_command = cmd
-        if self.mode != "active":
-            if self.mode == "failsafe":
+        if self.mode is not SitlMode.ACTIVE:
+            if self.mode is SitlMode.FAILSAFE:
                 self.stats.failsafe_exits += 1
                 self.failsafe_exit_times_s.append(now)
                 self.event(now, "FAILSAFE exit", "commands resumed", severity=mavlink2.MAV_SEVERITY_NOTICE)
             else:
                 self.event(now, "ACTIVE", "ground station in control", severity=mavlink2.MAV_SEVERITY_INFO)
-            self.mode = "active"
+            self.mode = SitlMode.ACTIVE
             self.mode_since_s = now
         self.sim.apply_command(cmd)
 
@@ -431,7 +442,7 @@ class SitlFlightController:
             return
         current = self.param_value(name)
         unchanged = math.isclose(value, current, rel_tol=1e-6, abs_tol=1e-12)  # REAL32 on the wire
-        if bad is None and not unchanged and self.mode == "active":
+        if bad is None and not unchanged and self.mode is SitlMode.ACTIVE:
             bad = "while ACTIVE"  # flying the ground station's commands
         if bad is not None:
             self.stats.params_rejected += 1
@@ -463,11 +474,11 @@ class SitlFlightController:
 
     # ---- failsafe and the on-board hold law ----------------------------------------------------------
     def _check_failsafe(self, now: float) -> None:
-        if self.mode != "active" or self.last_command_s is None:
+        if self.mode is not SitlMode.ACTIVE or self.last_command_s is None:
             return
         silent = now - self.last_command_s
         if silent > self.cfg.failsafe_timeout_s:
-            self.mode = "failsafe"
+            self.mode = SitlMode.FAILSAFE
             self.mode_since_s = now
             self.stats.failsafe_entries += 1
             self.failsafe_entry_times_s.append(now)
@@ -489,7 +500,7 @@ class SitlFlightController:
     def _fly_hold(self, now: float) -> None:
         m = self.sim.measurement()
         z_ref = self.hold_z_m
-        if self.mode == "failsafe" and self.cfg.failsafe_descent_m_s > 0:
+        if self.mode is SitlMode.FAILSAFE and self.cfg.failsafe_descent_m_s > 0:
             z_ref = max(self.cfg.failsafe_floor_m,
                         self.hold_z_m - self.cfg.failsafe_descent_m_s * (now - self.mode_since_s))
         if m.problem() is not None:

@@ -2,7 +2,8 @@
 
 from .link import LinkChannel
 from .scenarios import AXES, KINDS, Scenario
-from .simulate import SimResult, simulate
+from .simulate import SimResult, StopReason, simulate
 from .vehicle import Disturbance, VehicleSim, Wind
 
-__all__ = ["AXES", "KINDS", "Disturbance", "LinkChannel", "Scenario", "SimResult", "VehicleSim", "Wind", "simulate"]
+__all__ = ["AXES", "KINDS", "Disturbance", "LinkChannel", "Scenario", "SimResult", "StopReason", "VehicleSim", "Wind",
+           "simulate"]

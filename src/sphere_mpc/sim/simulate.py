@@ -4,6 +4,7 @@ the simulated link around :class:`~sphere_mpc.sim.vehicle.VehicleSim`, on intege
 from __future__ import annotations
 
 import csv
+import enum
 import io
 import math
 import time
@@ -23,6 +24,14 @@ from .scenarios import Scenario
 from .vehicle import VehicleSim
 
 
+class StopReason(enum.StrEnum):
+    """Why a simulation ended (a str: JSON and messages show the value)."""
+
+    COMPLETED = "completed"
+    NON_FINITE_STATE = "non-finite state"  # the vehicle state diverged
+    INTERRUPTED = "interrupted"  # Ctrl-C
+
+
 @dataclass
 class SimResult:
     """Time series of one run (inner-loop rate rows) plus what the run counted.
@@ -38,7 +47,7 @@ class SimResult:
     log: np.ndarray
     reference: np.ndarray
     wall_time_s: float
-    stop_reason: str = "completed"
+    stop_reason: StopReason = StopReason.COMPLETED
     link_sent: int = 0
     link_dropped: int = 0
     commands_delivered: int = 0
@@ -137,7 +146,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimR
     wall0 = time.perf_counter()
     seeds = np.random.SeedSequence(scenario.seed).spawn(2)
     veh = VehicleSim(params, seed=int(seeds[0].generate_state(1)[0]), rate_gains=controller.inner_rate_gains,
-                     voltage_compensation=getattr(controller, "voltage_compensation", True),
+                     voltage_compensation=controller.voltage_compensation,
                      mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale, initial_z_m=scenario.z_ref_m,
                      wind=scenario.wind, disturbances=scenario.all_disturbances(),
                      log_capacity=int(scenario.duration_s * tm.inner_rate_hz) + 8,
@@ -149,7 +158,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimR
     n_outer = int(round(scenario.duration_s * tm.outer_rate_hz))
     ref_times, _ = scenario.step_schedule()
     unsafe = 0
-    stop = "completed"
+    stop = StopReason.COMPLETED
     ref_now = scenario.reference_at(0.0)
     next_switch = 0
     try:
@@ -168,10 +177,10 @@ def simulate(params: Params, controller: Controller, scenario: Scenario) -> SimR
                 veh.push_command(cmd, arrival)
             veh.advance_ticks(outer_div)
             if not math.isfinite(veh.x[2] + veh.x[10]):  # NaN/inf spreads through the coupled state at once
-                stop = "non-finite state"
+                stop = StopReason.NON_FINITE_STATE
                 break
     except KeyboardInterrupt:
-        stop = "interrupted"
+        stop = StopReason.INTERRUPTED
     log = veh.log_rows()
     reference = scenario.reference_at(log[:, 0]) if len(log) else np.zeros((0, 4))
     stats = controller.stats
