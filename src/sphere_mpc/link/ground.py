@@ -97,6 +97,16 @@ class FlyStopReason(enum.StrEnum):
     STOPPED = "stopped"  # stop() from another thread
 
 
+class TelemetryState(enum.StrEnum):
+    """How fresh the measurement of a control cycle is (:meth:`GroundStation.estimate`); a str: the time series
+    log and the events show the value."""
+
+    FRESH = "fresh"  # a newer sample arrived since the last cycle
+    STALE = "stale"  # none newer, within two periods (jitter): predicted forward, not re-fed
+    PREDICTED = "predicted"  # a gap up to predict_limit_s: predicted forward
+    HOLD = "hold"  # no telemetry, or too old to predict from: hold the last command
+
+
 @dataclass
 class FlyStats:
     msgs_sent: int = 0
@@ -360,7 +370,7 @@ class GroundStation:
         return tel.received_at_s - (self._input_delay_s or 0.0)
 
     def estimate(self, now: float, t_flight_s: float,
-                 period_s: float) -> tuple[Measurement | None, str, float]:
+                 period_s: float) -> tuple[Measurement | None, TelemetryState, float]:
         """The measurement for the cycle at flight time ``t_flight_s`` (local clock ``now``), its state
         (fresh | stale | predicted | hold) and the telemetry gap (s since the newest time stamp arrived).
 
@@ -368,7 +378,7 @@ class GroundStation:
         (``t_flight_s - (now - measurement_time_local())``), so the MPC-PID's delay predictor covers its age."""
         m = self.telemetry.measurement()
         if m is None:
-            return None, "hold", math.inf
+            return None, TelemetryState.HOLD, math.inf
         gap = now - self.telemetry.advanced_at_s
         t_meas = t_flight_s - (now - self.measurement_time_local())
         last = self._last_fed_vehicle_t_s
@@ -377,13 +387,13 @@ class GroundStation:
             if len(self.stats.measurement_ages_s) < 100_000:
                 self.stats.measurement_ages_s.append(t_flight_s - t_meas)
             fresh = Measurement(t_meas, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
-            return fresh, "fresh", gap
+            return fresh, TelemetryState.FRESH, gap
         if gap <= self.cfg.predict_limit_s:
             # already fed (or late): predict forward instead of feeding the same frame as new
             eul = m.euler_rad + m.rates_rad_s * gap  # small-angle: Euler rates ~ body rates near level
             pred = Measurement(t_meas + gap, eul, m.rates_rad_s, m.z_m + m.vz_m_s * gap, m.vz_m_s, m.voltage_v)
-            return pred, ("stale" if gap <= 2.0 * period_s else "predicted"), gap
-        return None, "hold", gap
+            return pred, (TelemetryState.STALE if gap <= 2.0 * period_s else TelemetryState.PREDICTED), gap
+        return None, TelemetryState.HOLD, gap
 
     # ---- flight ----------------------------------------------------------------------------------------
     def fly(self) -> dict:
@@ -403,7 +413,7 @@ class GroundStation:
         ref_rec: list[np.ndarray] = []
         meas_rec: list[np.ndarray] = []
         z_rec: list[float] = []
-        last_state = "fresh"
+        last_state = TelemetryState.FRESH
         stop_reason = FlyStopReason.COMPLETED
         t_start = self.phase_locked_start(period)
         next_ts = next_hb = t_start
@@ -427,11 +437,13 @@ class GroundStation:
                 t_flight = k * period
                 ref = sc.reference_at(t_flight)
                 meas, state, age = self.estimate(now, t_flight, period)
-                self.stats.stale_cycles += state == "stale"
-                link_state = "fresh" if state == "stale" else state  # jitter is not a telemetry gap
-                if link_state != last_state:
-                    if link_state != "fresh":
-                        self.stats.telemetry_gaps += link_state == "predicted" or last_state == "fresh"
+                self.stats.stale_cycles += state is TelemetryState.STALE
+                # jitter is not a telemetry gap
+                link_state = TelemetryState.FRESH if state is TelemetryState.STALE else state
+                if link_state is not last_state:
+                    if link_state is not TelemetryState.FRESH:
+                        self.stats.telemetry_gaps += (link_state is TelemetryState.PREDICTED
+                                                      or last_state is TelemetryState.FRESH)
                     self.event(f"telemetry {link_state}", f"age {age * 1000:.0f} ms")
                     last_state = link_state
                 solve_s = math.nan
@@ -439,7 +451,7 @@ class GroundStation:
                     self.stats.hold_cycles += 1
                     cmd = Command(CommandMode.RATES, np.zeros(3), last_cmd.thrust_n)
                 else:
-                    self.stats.predicted_cycles += state == "predicted"
+                    self.stats.predicted_cycles += state is TelemetryState.PREDICTED
                     c0 = time.perf_counter()
                     cmd = self.controller.update(t_flight, meas, ref)
                     solve_s = time.perf_counter() - c0
