@@ -10,6 +10,7 @@ from sphere_mpc.params import (
     Params,
     inertia_triangle_violation,
     load_params,
+    load_params_reporting_warnings,
     params_to_toml,
 )
 
@@ -37,6 +38,19 @@ def test_table2_inertia_is_flagged_corrected_is_not():
     assert q.name == "paper-corrected"
     jx, jy, jz = q.vehicle.inertia_kg_m2
     assert jx == jy and jx <= jy + jz and jz <= jx + jy
+
+
+def test_commands_report_each_physics_warning_as_one_line():
+    import io
+
+    buf = io.StringIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PhysicsWarning)  # none may escape as a Python warning
+        p = load_params_reporting_warnings("paper-table2", stream=buf)
+        q = load_params_reporting_warnings(None, stream=buf)
+    assert p.name == "paper-table2" and q.name == "paper-corrected"
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning: ") and "triangle" in lines[0]
 
 
 def test_table3_gains_are_scaled_by_1000():
