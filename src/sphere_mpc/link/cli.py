@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError, LinkError, SphereMpcError
+from ..params import load_params_reporting_warnings
 from .budget import DEFAULT_BAUD, Rates, budget_warning
 
 
@@ -68,7 +69,6 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build_sitl(args: argparse.Namespace):
     """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
-    from ..cli import load_params_cli  # the CLI's one-line PhysicsWarning form
     from .security import load_key
     from .sitl import SitlConfig, SitlFlightController
     from .transport import SerialTransport, UdpTransport, parse_host_port
@@ -87,7 +87,7 @@ def build_sitl(args: argparse.Namespace):
         raise ConfigError("--seed must be >= 0")
     if args.duration_s is not None and args.duration_s <= 0:
         raise ConfigError(f"--duration-s must be > 0 (omit it to run until Ctrl-C), got {args.duration_s:g}")
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     key = load_key(args.key) if args.key else None
     cfg = SitlConfig(params=params, key=key, latency_s=args.latency_ms / 1000.0, loss_probability=args.loss,
                      seed=args.seed, failsafe_timeout_s=args.failsafe_timeout_s,
@@ -145,7 +145,11 @@ def run_sitl(args: argparse.Namespace) -> int:
 # ---- fly ----------------------------------------------------------------------------------------------
 def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", required=True, metavar="udp:HOST:PORT|serial:DEVICE:BAUD")
-    parser.add_argument("--controller", choices=("pid", "mpc-pid"), default="mpc-pid")
+    from ..control import CommandMode, registry
+
+    # the link carries body-rate setpoints (SET_ATTITUDE_TARGET) to the vehicle's rate loop
+    parser.add_argument("--controller", choices=registry.names(CommandMode.RATES), default="mpc-pid",
+                        help="outer controller (those that command body rates)")
     parser.add_argument("--scenario", choices=("hover", "step", "tracking", "disturbance"), default="step")
     parser.add_argument("--angle-deg", type=_finite_number, default=30.0)
     parser.add_argument("--axis", choices=("roll", "pitch", "yaw"), default="roll")
@@ -160,8 +164,7 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_fly(args: argparse.Namespace):
-    from ..cli import load_params_cli  # the CLI's one-line PhysicsWarning form
-    from ..control import make_controller
+    from ..control import registry
     from ..sim.scenarios import Scenario
     from .ground import FlyConfig, GroundStation
     from .security import load_key
@@ -170,13 +173,13 @@ def build_fly(args: argparse.Namespace):
     kind, target = parse_connect(args.connect, allow_remote=args.allow_remote)
     if args.connect_timeout_s <= 0:
         raise ConfigError("--connect-timeout-s must be > 0")
-    params = load_params_cli(args.params)
+    params = load_params_reporting_warnings(args.params)
     scenario = Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
                         seed=args.seed)
     key = load_key(args.key) if args.key else None
     if params.mpc.max_solve_time_s is None:  # real time: a step slower than 80 % of the period is a time-out
         params = replace(params, mpc=replace(params.mpc, max_solve_time_s=0.8 / params.timing.outer_rate_hz))
-    controller = make_controller(args.controller, params)
+    controller = registry.make_controller(args.controller, params)
     warning = None
     if kind == "udp":
         host, port = target
@@ -198,7 +201,7 @@ def build_fly(args: argparse.Namespace):
 
 
 def run_fly(args: argparse.Namespace) -> int:
-    from .ground import ConnectError
+    from .ground import ConnectError, FlyStopReason
 
     prog = "sphere-mpc fly"
     try:
@@ -232,7 +235,7 @@ def run_fly(args: argparse.Namespace) -> int:
         for k, v in result.items():
             print(f"{k}: {v}")
         sys.stdout.flush()
-    return 1 if result["stop_reason"] == "link closed" else 0
+    return 1 if result["stop_reason"] is FlyStopReason.LINK_CLOSED else 0
 
 
 def main(argv: list[str] | None = None) -> int:

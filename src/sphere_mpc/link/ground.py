@@ -36,6 +36,7 @@ detected before anything is flown.
 
 from __future__ import annotations
 
+import enum
 import math
 import select
 import statistics
@@ -48,10 +49,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..control.base import Command, CommandMode, Controller, Measurement
+from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
+from .csvlog import CsvLog
 from .security import SignatureVerifier, Verdict
-from .sitl import CsvLog
 from .wire import (
     GCS_COMPID,
     GCS_SYSID,
@@ -86,6 +88,25 @@ class FlyConfig:
     phase_margin_s: float = 0.0005
 
 
+class FlyStopReason(enum.StrEnum):
+    """Why ``fly`` ended (a str: the JSON result and the event log show the value)."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
+    LINK_CLOSED = "link closed"  # the port closed mid-flight
+    STOPPED = "stopped"  # stop() from another thread
+
+
+class TelemetryState(enum.StrEnum):
+    """How fresh the measurement of a control cycle is (:meth:`GroundStation.estimate`); a str: the time series
+    log and the events show the value."""
+
+    FRESH = "fresh"  # a newer sample arrived since the last cycle
+    STALE = "stale"  # none newer, within two periods (jitter): predicted forward, not re-fed
+    PREDICTED = "predicted"  # a gap up to predict_limit_s: predicted forward
+    HOLD = "hold"  # no telemetry, or too old to predict from: hold the last command
+
+
 @dataclass
 class FlyStats:
     msgs_sent: int = 0
@@ -100,7 +121,7 @@ class FlyStats:
     stale_cycles: int = 0  # no newer ATTITUDE time stamp since the last cycle (jitter): predicted, not re-fed
     telemetry_gaps: int = 0
     vehicle_failsafe_events: int = 0
-    unsafe_commands: int = 0  # non-finite commands replaced by hover (sim.simulate.safe_command)
+    unsafe_commands: int = 0  # non-finite commands replaced by hover (control.safety.safe_command)
     voltages_v: list[float] = field(default_factory=list)
     rtts_s: list[float] = field(default_factory=list)
     clock_offsets_s: list[float] = field(default_factory=list)  # TIMESYNC: local clock - vehicle clock
@@ -271,7 +292,7 @@ class GroundStation:
         for axis, g in enumerate(gains):
             for k, v in enumerate((g.kp, g.ki, g.kd)):
                 want[RATE_GAIN_PARAM_IDS[3 * axis + k]] = float(v)
-        want[VOLTAGE_COMP_PARAM_ID] = 1.0 if getattr(self.controller, "voltage_compensation", True) else 0.0
+        want[VOLTAGE_COMP_PARAM_ID] = 1.0 if self.controller.voltage_compensation else 0.0
         return want
 
     def connect(self) -> None:
@@ -349,7 +370,7 @@ class GroundStation:
         return tel.received_at_s - (self._input_delay_s or 0.0)
 
     def estimate(self, now: float, t_flight_s: float,
-                 period_s: float) -> tuple[Measurement | None, str, float]:
+                 period_s: float) -> tuple[Measurement | None, TelemetryState, float]:
         """The measurement for the cycle at flight time ``t_flight_s`` (local clock ``now``), its state
         (fresh | stale | predicted | hold) and the telemetry gap (s since the newest time stamp arrived).
 
@@ -357,7 +378,7 @@ class GroundStation:
         (``t_flight_s - (now - measurement_time_local())``), so the MPC-PID's delay predictor covers its age."""
         m = self.telemetry.measurement()
         if m is None:
-            return None, "hold", math.inf
+            return None, TelemetryState.HOLD, math.inf
         gap = now - self.telemetry.advanced_at_s
         t_meas = t_flight_s - (now - self.measurement_time_local())
         last = self._last_fed_vehicle_t_s
@@ -366,18 +387,16 @@ class GroundStation:
             if len(self.stats.measurement_ages_s) < 100_000:
                 self.stats.measurement_ages_s.append(t_flight_s - t_meas)
             fresh = Measurement(t_meas, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
-            return fresh, "fresh", gap
+            return fresh, TelemetryState.FRESH, gap
         if gap <= self.cfg.predict_limit_s:
             # already fed (or late): predict forward instead of feeding the same frame as new
             eul = m.euler_rad + m.rates_rad_s * gap  # small-angle: Euler rates ~ body rates near level
             pred = Measurement(t_meas + gap, eul, m.rates_rad_s, m.z_m + m.vz_m_s * gap, m.vz_m_s, m.voltage_v)
-            return pred, ("stale" if gap <= 2.0 * period_s else "predicted"), gap
-        return None, "hold", gap
+            return pred, (TelemetryState.STALE if gap <= 2.0 * period_s else TelemetryState.PREDICTED), gap
+        return None, TelemetryState.HOLD, gap
 
     # ---- flight ----------------------------------------------------------------------------------------
     def fly(self) -> dict:
-        from ..sim.simulate import safe_command
-
         sc = self.cfg.scenario
         rate_hz = self.params.timing.outer_rate_hz
         period = 1.0 / rate_hz
@@ -394,8 +413,8 @@ class GroundStation:
         ref_rec: list[np.ndarray] = []
         meas_rec: list[np.ndarray] = []
         z_rec: list[float] = []
-        last_state = "fresh"
-        stop_reason = "completed"
+        last_state = TelemetryState.FRESH
+        stop_reason = FlyStopReason.COMPLETED
         t_start = self.phase_locked_start(period)
         next_ts = next_hb = t_start
         k = 0
@@ -418,11 +437,13 @@ class GroundStation:
                 t_flight = k * period
                 ref = sc.reference_at(t_flight)
                 meas, state, age = self.estimate(now, t_flight, period)
-                self.stats.stale_cycles += state == "stale"
-                link_state = "fresh" if state == "stale" else state  # jitter is not a telemetry gap
-                if link_state != last_state:
-                    if link_state != "fresh":
-                        self.stats.telemetry_gaps += link_state == "predicted" or last_state == "fresh"
+                self.stats.stale_cycles += state is TelemetryState.STALE
+                # jitter is not a telemetry gap
+                link_state = TelemetryState.FRESH if state is TelemetryState.STALE else state
+                if link_state is not last_state:
+                    if link_state is not TelemetryState.FRESH:
+                        self.stats.telemetry_gaps += (link_state is TelemetryState.PREDICTED
+                                                      or last_state is TelemetryState.FRESH)
                     self.event(f"telemetry {link_state}", f"age {age * 1000:.0f} ms")
                     last_state = link_state
                 solve_s = math.nan
@@ -430,7 +451,7 @@ class GroundStation:
                     self.stats.hold_cycles += 1
                     cmd = Command(CommandMode.RATES, np.zeros(3), last_cmd.thrust_n)
                 else:
-                    self.stats.predicted_cycles += state == "predicted"
+                    self.stats.predicted_cycles += state is TelemetryState.PREDICTED
                     c0 = time.perf_counter()
                     cmd = self.controller.update(t_flight, meas, ref)
                     solve_s = time.perf_counter() - c0
@@ -474,14 +495,14 @@ class GroundStation:
                                       solve_s * 1e6, rtt])
                 k += 1
         except KeyboardInterrupt:
-            stop_reason = "interrupted"
+            stop_reason = FlyStopReason.INTERRUPTED
         except LinkError as exc:
             if isinstance(exc, ConnectError) or "closed" not in str(exc):
                 raise
-            stop_reason = "link closed"
+            stop_reason = FlyStopReason.LINK_CLOSED
             self.event("link closed", str(exc))
         if self._stop:
-            stop_reason = "stopped"
+            stop_reason = FlyStopReason.STOPPED
         self.event("flight end", stop_reason)
         self.close_logs()
         self._flight_s = min(k, n_cycles) * period  # flight time covered (skipped cycles included)
@@ -497,12 +518,12 @@ class GroundStation:
 
     # ---- result ----------------------------------------------------------------------------------------
     def _result(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray, z: np.ndarray,
-                stop_reason: str) -> dict:
+                stop_reason: FlyStopReason) -> dict:
         sc = self.cfg.scenario
         ax = sc.axis_index
         out: dict[str, Any] = {}
         if t.size:
-            from ..experiments.metrics import compute_metrics
+            from ..sim.metrics import compute_metrics
 
             times, _ = sc.step_schedule()
             out.update(compute_metrics(t, ref[:, 1 + ax], meas[:, ax], step_times_s=times,

@@ -4,6 +4,7 @@ the simulated link around :class:`~sphere_mpc.sim.vehicle.VehicleSim`, on intege
 from __future__ import annotations
 
 import csv
+import enum
 import io
 import math
 import time
@@ -13,13 +14,23 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write_text
-from ..control.base import Command, CommandMode, Controller
+from ..control.base import Controller
+from ..control.safety import safe_command
 from ..params import Params
 from . import kernel as K
 from .backends import PlantBackend
 from .link import LinkChannel
+from .metrics import compute_metrics
 from .scenarios import Scenario
 from .vehicle import VehicleSim, warmup
+
+
+class StopReason(enum.StrEnum):
+    """Why a simulation ended (a str: JSON and messages show the value)."""
+
+    COMPLETED = "completed"
+    NON_FINITE_STATE = "non-finite state"  # the vehicle state diverged
+    INTERRUPTED = "interrupted"  # Ctrl-C
 
 
 @dataclass
@@ -37,7 +48,7 @@ class SimResult:
     log: np.ndarray
     reference: np.ndarray
     wall_time_s: float
-    stop_reason: str = "completed"
+    stop_reason: StopReason = StopReason.COMPLETED
     link_sent: int = 0
     link_dropped: int = 0
     commands_delivered: int = 0
@@ -77,9 +88,7 @@ class SimResult:
         return float(self.scenario.duration_s)
 
     def metrics(self) -> dict:
-        """Tracking metrics of the commanded axis plus run figures (see ``experiments.metrics``)."""
-        from ..experiments.metrics import compute_metrics
-
+        """Tracking metrics of the commanded axis plus run figures (see :mod:`sphere_mpc.sim.metrics`)."""
         ax = self.scenario.axis_index
         times, vals = self.scenario.step_schedule()
         m = compute_metrics(self.t_s, self.reference[:, 1 + ax], self.euler_rad[:, ax],
@@ -124,21 +133,6 @@ def _solve_time_stats(times_s: list[float]) -> dict:
             "solve_time_us_max": float(np.max(us)), "solves": int(us.size)}
 
 
-def safe_command(params: Params, cmd: Command) -> tuple[Command, bool]:
-    """Never send NaN or out-of-limit commands: replace a non-finite one by hover, clip the thrust.
-
-    Returns (command to send, whether it had to be replaced).
-    """
-    v = params.vehicle
-    s0, s1, s2 = cmd.setpoint.tolist()
-    if not math.isfinite(s0 + s1 + s2 + cmd.thrust_n):
-        return Command(CommandMode.RATES, np.zeros(3), v.hover_thrust_n), True
-    lo, hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
-    if not lo <= cmd.thrust_n <= hi:
-        return cmd._replace(thrust_n=min(max(cmd.thrust_n, lo), hi)), False
-    return cmd, False
-
-
 def simulate(params: Params, controller: Controller, scenario: Scenario, *, plant: PlantBackend | None = None,
              log_rate_hz: float | None = None) -> SimResult:
     """Run ``scenario`` with ``controller`` on the simulated vehicle and link; returns a SimResult.
@@ -157,7 +151,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
     wall0 = time.perf_counter()
     seeds = np.random.SeedSequence(scenario.seed).spawn(2)
     veh = VehicleSim(params, seed=int(seeds[0].generate_state(1)[0]), rate_gains=controller.inner_rate_gains,
-                     voltage_compensation=getattr(controller, "voltage_compensation", True),
+                     voltage_compensation=controller.voltage_compensation,
                      mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale, initial_z_m=scenario.z_ref_m,
                      wind=scenario.wind, disturbances=scenario.all_disturbances(),
                      log_capacity=int(scenario.duration_s * (log_rate_hz or tm.inner_rate_hz)) + 8,
@@ -169,7 +163,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
     n_outer = int(round(scenario.duration_s * tm.outer_rate_hz))
     ref_times, _ = scenario.step_schedule()
     unsafe = 0
-    stop = "completed"
+    stop = StopReason.COMPLETED
     ref_now = scenario.reference_at(0.0)
     next_switch = 0
     try:
@@ -188,10 +182,10 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
                 veh.push_command(cmd, arrival)
             veh.advance_ticks(outer_div)
             if not veh.state_is_finite():
-                stop = "non-finite state"
+                stop = StopReason.NON_FINITE_STATE
                 break
     except KeyboardInterrupt:
-        stop = "interrupted"
+        stop = StopReason.INTERRUPTED
     log = veh.log_rows()
     reference = scenario.reference_at(log[:, 0]) if len(log) else np.zeros((0, 4))
     stats = controller.stats
