@@ -110,3 +110,27 @@ def test_bench_out_writes_json_and_plot(tmp_path):
     res = json.loads((tmp_path / "bench.json").read_text())
     assert res["mpc_fixed_us_median"] > 0 and res["machine"]["daqp_build"] in ("x86-64-v3", "generic")
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_plant_backend_and_log_rate(capsys, tmp_path):
+    rc = main(["simulate", "--plant", "rigid-native", "--log-rate-hz", "1000", "--duration-s", "1", "--json",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["plant"] == "rigid-native" and m["log_rate_hz"] == 1000
+    import numpy as np
+
+    t = np.loadtxt(tmp_path / "pid_step_roll_seed0.csv", delimiter=",", skiprows=1, usecols=0)
+    assert np.allclose(np.diff(t), 1e-3)
+
+
+@pytest.mark.parametrize("argv", [["--log-rate-hz", "300"], ["--log-rate-hz", "nan"], ["--plant", "mujoko"]])
+def test_bad_plant_or_log_rate_writes_nothing(argv, capsys, tmp_path):
+    out = tmp_path / "new"
+    try:
+        rc = main(["simulate", "--duration-s", "1", "--out", str(out), *argv])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -137,18 +137,24 @@ def load_scenario_file(path_str: str) -> dict:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import registry
     from .sim import StopReason, simulate
+    from .sim.backends import make_plant_backend
+    from .sim.vehicle import log_divider
 
     params = load_params_reporting_warnings(args.params)
     entry = registry.entry(args.controller)
     scenario = scenario_from_args(args)
+    plant = make_plant_backend(args.plant)
+    log_divider(params, args.log_rate_hz)  # refuse a bad rate before anything is written
+    switches = switches_from_args(args, params, entry.switches)
+    controller = entry.build(params, **switches)
     out = Path(args.out) if args.out else None
     if out is not None:
         ensure_output_dir(out)
-    switches = switches_from_args(args, params, entry.switches)
-    controller = entry.build(params, **switches)
-    result = simulate(params, controller, scenario)
+    result = simulate(params, controller, scenario, plant=plant, log_rate_hz=args.log_rate_hz)
     metrics = result.metrics()
     metrics["switches"] = switches
+    metrics["plant"] = plant.name
+    metrics["log_rate_hz"] = args.log_rate_hz or params.timing.inner_rate_hz
     if result.stop_reason is not StopReason.COMPLETED:
         print(f"warning: the run stopped early: {result.stop_reason} at t={result.t_s[-1]:.3f} s "
               f"(metrics cover the run so far)", file=sys.stderr)
@@ -217,6 +223,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plant_backend_names() -> tuple[str, ...]:
+    from .sim.backends import PLANT_BACKENDS
+
+    return tuple(PLANT_BACKENDS)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sphere-mpc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"sphere-mpc {__version__}")
@@ -226,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_arguments(p)
     add_switch_arguments(p)
     _add_params_argument(p)
+    p.add_argument("--plant", default="rigid", choices=_plant_backend_names(),
+                   help="plant backend: the compiled rigid body (default), the same called by address "
+                        "(rigid-native), or an independent solve_ivp rigid body (scipy, ~100x slower)")
+    p.add_argument("--log-rate-hz", type=float, default=None,
+                   help="rate of the logged time series and metrics (a divisor of the plant rate; "
+                        "default the inner loop's 200 Hz)")
     p.add_argument("--out", default=None, help="write the time series (CSV), a plot (PNG) and metrics here")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=cmd_simulate)
@@ -272,6 +290,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"sphere-mpc {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `sphere-mpc simulate --json | head`: the reader left, nothing to report
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush does not raise again
+        return 141
     return int(rc or 0)
 
 
