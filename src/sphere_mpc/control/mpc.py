@@ -43,7 +43,6 @@ import math
 import time
 from dataclasses import dataclass
 
-import daqp
 import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
@@ -53,6 +52,7 @@ from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model, zoh
 from ..model.mixer import mixer_matrix
 from ..params import Params
+from ..solver_build import daqp  # refuses a DAQP build this CPU cannot run (SIGILL)
 from .delay import _NO_PIECES, _nb_propagate
 
 #: States the disturbance term acts on (Algorithm 2: z-rate and body rates): z_dot, p, q, r.
