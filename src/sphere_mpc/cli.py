@@ -261,7 +261,11 @@ def _add_optional(sub, name: str, module: str, add_fn: str, run_fn: str, help_te
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports the subcommands' modules: the solver guard may refuse DAQP here
+    except SphereMpcError as exc:
+        print(f"sphere-mpc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)

@@ -3,9 +3,10 @@
 PyPI's daqp wheel targets baseline x86-64. ``tools/build-daqp-for-host`` rebuilds it with
 ``-march=x86-64-v3 -frecord-gcc-switches``, which leaves the compiler's command line in the binary. A venv
 built on an AVX2 machine and copied to one without dies of SIGILL at the first AVX2 instruction, so the
-package loads DAQP only through :data:`daqp`, which reads those recorded flags before the extension runs any
-code and compares them with the CPU's (``/proc/cpuinfo``). A build the CPU cannot run is replaced by the
-generic copy the build script keeps beside it, or refused with one line that names the fixing command.
+package imports DAQP only as ``from sphere_mpc.solver_build import daqp``: that reads the recorded flags
+before the extension runs any code and compares them with the CPU's (``/proc/cpuinfo``). A build the CPU
+cannot run is replaced by the generic copy the build script keeps beside it, or refused with one line
+(:class:`SolverError`) that names the fixing command.
 
 Base layer: imports nothing of the package but :mod:`errors`.
 """
@@ -139,20 +140,9 @@ def import_daqp() -> ModuleType:
     return module
 
 
-class _GuardedModule:
-    """Stands for the ``daqp`` module: every attribute read or write goes to the module, imported on first
-    use through :func:`import_daqp` (so a refused build is reported where the solver is first used, inside
-    a command's error handling; and a test's monkeypatch of ``daqp.Model`` is seen here)."""
-
-    def __getattr__(self, name: str):
-        return getattr(import_daqp(), name)
-
-    def __setattr__(self, name: str, value) -> None:
-        setattr(import_daqp(), name, value)
-
-    def __delattr__(self, name: str) -> None:
-        delattr(import_daqp(), name)
-
-
-#: the DAQP module, loaded on first use once the CPU is known to run it: ``from sphere_mpc.solver_build import daqp``
-daqp = _GuardedModule()
+def __getattr__(name: str):
+    # ``from sphere_mpc.solver_build import daqp``: the guarded import, at the importer's import time (the
+    # error must come before any controller is built: the MPC-PID would turn a solver error into fallbacks)
+    if name == "daqp":
+        return import_daqp()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
