@@ -91,6 +91,18 @@ def extension_files(name: str = "daqp") -> list[Path]:
     return sorted(p for d in spec.submodule_search_locations for p in Path(d).rglob("*") if p.suffix in (".so", ".pyd"))
 
 
+def installed_build() -> tuple[str, Path | None]:
+    """``(build, file)`` of the installed DAQP, read without importing it: build ``"x86-64-v3"`` or
+    ``"generic"`` (see :func:`build_name`), ``"none"`` when not installed, ``"unknown"`` when unreadable."""
+    files = extension_files("daqp")
+    if not files:
+        return "none", None
+    try:
+        return build_name(files[0].read_bytes()), files[0]
+    except OSError:
+        return "unknown", files[0]
+
+
 def daqp_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
