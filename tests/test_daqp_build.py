@@ -176,7 +176,6 @@ def test_a_successful_build_installs_the_host_binary_and_keeps_the_generic_one(t
     assert "already built" in _last_line(venv.run())
 
 
-@pytest.mark.slow
 @needs_bash
 def test_offline_the_real_pip_fails_and_the_script_still_exits_0_with_the_generic_wheel(tmp_path):
     """A real venv and its real pip, with every index unreachable (as offline)."""
