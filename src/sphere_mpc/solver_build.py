@@ -142,13 +142,17 @@ def import_daqp() -> ModuleType:
         import daqp
 
         return daqp
-    # the host build cannot run here: load the generic copy under the same name instead
-    print(f"sphere-mpc: this CPU lacks {HOST_LEVEL}; DAQP runs its generic build ({copy}), slower",
+    # the installed build cannot run here: load the generic copy under the same name instead
+    print(f"sphere-mpc: this CPU cannot run the installed DAQP build; using its generic build ({copy}), slower",
           file=sys.stderr)
     spec = importlib.util.spec_from_file_location("daqp", copy)
     module = importlib.util.module_from_spec(spec)
     sys.modules["daqp"] = module
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules["daqp"]
+        raise
     return module
 
 
