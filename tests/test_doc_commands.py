@@ -46,7 +46,9 @@ def test_the_documented_dask_worker_prefix_hands_the_deterministic_env_to_the_pr
     assert " " in want.get("NPY_DISABLE_CPU_FEATURES", "x y"), want
     printer = "import json, os, sys; print(json.dumps([sys.argv[1:], dict(os.environ)]))"
     tail = f"{shlex.quote(sys.executable)} -c {shlex.quote(printer)} tcp://127.0.0.1:1 --nthreads 1"
-    out = subprocess.run(["bash", "-c", _dask_worker_command(tail)], capture_output=True, text=True, timeout=120)
+    env = {k: v for k, v in os.environ.items() if k not in want}  # the command must set them, not inherit them
+    out = subprocess.run(["bash", "-c", _dask_worker_command(tail)], capture_output=True, text=True, env=env,
+                         timeout=120)
     assert out.returncode == 0, out.stderr
     argv, env = json.loads(out.stdout)
     assert argv == ["tcp://127.0.0.1:1", "--nthreads", "1"]  # the program's own arguments pass through
