@@ -43,9 +43,15 @@ def _tree(tmp_path: Path, package: str = "sphere_mpc") -> Path:
     return root
 
 
+def _env(tmp_path: Path) -> dict:
+    # numba's in-tree cache (the one the check manages), compiled code on
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
+    return {**env, "PYTHONPATH": str(tmp_path)}
+
+
 def _scaled(tmp_path: Path, package: str = "sphere_mpc") -> float:
     code = f"from {package}.probe_caller import scaled; print(scaled(10.0))"
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    env = _env(tmp_path)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     return float(out.stdout)
@@ -91,7 +97,7 @@ def test_workers_that_start_together_after_a_change_all_see_it(tmp_path):
     assert _scaled(tmp_path) == 20.0
     _set_gain(root, 5.0)
     code = "from sphere_mpc.probe_caller import scaled; print(scaled(10.0))"
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    env = _env(tmp_path)
     procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, env=env) for _ in range(4)]
     outs = [p.communicate(timeout=300) for p in procs]
