@@ -43,15 +43,15 @@ def _tree(tmp_path: Path, package: str = "sphere_mpc") -> Path:
     return root
 
 
-def _env(tmp_path: Path) -> dict:
-    # numba's in-tree cache (the one the check manages), compiled code on
+def _env(tmp_path: Path, **extra) -> dict:
+    # numba's in-tree cache unless a test names another, compiled code on
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
-    return {**env, "PYTHONPATH": str(tmp_path)}
+    return {**env, "PYTHONPATH": str(tmp_path), **extra}
 
 
-def _scaled(tmp_path: Path, package: str = "sphere_mpc") -> float:
+def _scaled(tmp_path: Path, package: str = "sphere_mpc", **env) -> float:
     code = f"from {package}.probe_caller import scaled; print(scaled(10.0))"
-    env = _env(tmp_path)
+    env = _env(tmp_path, **env)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     return float(out.stdout)
@@ -80,6 +80,16 @@ def test_a_changed_constant_in_a_callee_module_is_seen_and_an_unrelated_edit_kee
     assert {p: p.stat().st_mtime_ns for p in _caches(root)} == cached  # loaded, not recompiled
     _set_gain(root, 3.0)
     assert _scaled(tmp_path) == 30.0
+
+
+@pytest.mark.slow
+def test_caches_under_numba_cache_dir_are_dropped_too(tmp_path):
+    root = _tree(tmp_path)
+    elsewhere = tmp_path / "numba-cache"
+    assert _scaled(tmp_path, NUMBA_CACHE_DIR=str(elsewhere)) == 20.0
+    assert list(elsewhere.rglob("probe_caller.*.nbc")) and not _caches(root)  # numba cached there, not in-tree
+    _set_gain(root, 4.0)
+    assert _scaled(tmp_path, NUMBA_CACHE_DIR=str(elsewhere)) == 40.0
 
 
 @pytest.mark.slow

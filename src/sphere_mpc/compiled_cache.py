@@ -8,9 +8,10 @@ deletes the package's own ``*.nbi`` / ``*.nbc`` files so numba recompiles. The c
 ``stat`` per source file: the digest is only recomputed when a file's size or mtime moved.
 
 Safe for processes that start together (Dask workers): the check-and-drop runs under an exclusive file
-lock, re-reads the stamp once it holds it, and the stamp is replaced atomically. Caches numba keeps
-elsewhere (``NUMBA_CACHE_DIR``, or its user-wide folder when the package folder is read-only) are not
-touched; a read-only package folder is a normal install whose sources do not change.
+lock, re-reads the stamp once it holds it, and the stamp is replaced atomically. Caches under
+``NUMBA_CACHE_DIR`` are dropped too; numba's user-wide folder (used when the package folder is read-only)
+is not, but neither is the stamp written there: a read-only package is an install whose sources do not
+change.
 
 Base layer: standard library only.
 """
@@ -23,7 +24,8 @@ import os
 import re
 from pathlib import Path
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+# as numba names it (absolute, symlinks kept): its NUMBA_CACHE_DIR folders are named after this path
+PACKAGE_DIR = Path(os.path.abspath(__file__)).parent
 STAMP = "numba-sources.json"
 
 
@@ -114,10 +116,22 @@ def _write_stamp(path: Path, stamp: dict) -> None:
     os.replace(tmp, path)  # atomic: a reader sees the old stamp or the new one
 
 
+def cache_dirs(pkg: Path) -> list[Path]:
+    """Where numba keeps the caches of ``pkg``'s modules: each folder's ``__pycache__``, and with
+    ``NUMBA_CACHE_DIR`` set, that folder's ``<dirname>_<sha1 of its absolute path>`` there (numba's naming)."""
+    dirs = sorted({p.parent for p in _py_files(pkg)})
+    found = [d / "__pycache__" for d in dirs]
+    user_dir = os.environ.get("NUMBA_CACHE_DIR")
+    if user_dir:
+        found += [Path(user_dir) / f"{d.name}_{hashlib.sha1(os.path.abspath(d).encode()).hexdigest()}"
+                  for d in dirs]
+    return found
+
+
 def drop_caches(pkg: Path) -> int:
-    """Delete the numba cache files (``*.nbi`` index, ``*.nbc`` code) under ``pkg``; returns how many."""
+    """Delete the numba cache files (``*.nbi`` index, ``*.nbc`` code) of ``pkg``; returns how many."""
     n = 0
-    for cache in pkg.rglob("__pycache__"):
+    for cache in cache_dirs(pkg):
         for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
             try:
                 f.unlink()
