@@ -73,7 +73,7 @@ def test_a_changed_constant_in_a_callee_module_is_seen_and_an_unrelated_edit_kee
     assert _scaled(tmp_path) == 20.0
     cached = {p: p.stat().st_mtime_ns for p in _caches(root)}
     assert cached  # the first run filled numba's cache
-    assert set(json.loads((root / "__pycache__" / "numba-sources.json").read_text())) == {"stat", "sources"}
+    assert set(json.loads((root / "__pycache__" / "numba-sources.json").read_text())) == {"stat", "sources", "roots"}
     cli = root / "cli.py"
     cli.write_text(cli.read_text() + "\n# an edit outside compiled code\n")
     assert _scaled(tmp_path) == 20.0
@@ -90,6 +90,10 @@ def test_caches_under_numba_cache_dir_are_dropped_too(tmp_path):
     assert list(elsewhere.rglob("probe_caller.*.nbc")) and not _caches(root)  # numba cached there, not in-tree
     _set_gain(root, 4.0)
     assert _scaled(tmp_path, NUMBA_CACHE_DIR=str(elsewhere)) == 40.0
+    # a change seen by a run with the in-tree cache still empties the other root before it is used again
+    _set_gain(root, 5.0)
+    assert _scaled(tmp_path) == 50.0
+    assert _scaled(tmp_path, NUMBA_CACHE_DIR=str(elsewhere)) == 50.0
 
 
 @pytest.mark.slow

@@ -116,22 +116,25 @@ def _write_stamp(path: Path, stamp: dict) -> None:
     os.replace(tmp, path)  # atomic: a reader sees the old stamp or the new one
 
 
-def cache_dirs(pkg: Path) -> list[Path]:
-    """Where numba keeps the caches of ``pkg``'s modules: each folder's ``__pycache__``, and with
-    ``NUMBA_CACHE_DIR`` set, that folder's ``<dirname>_<sha1 of its absolute path>`` there (numba's naming)."""
+def cache_dirs(pkg: Path, roots: list[str]) -> list[Path]:
+    """Where numba keeps the caches of ``pkg``'s modules for each cache root: ``""`` is each folder's
+    ``__pycache__``; a ``NUMBA_CACHE_DIR`` value holds ``<dirname>_<sha1 of its absolute path>`` per folder
+    (numba's naming)."""
     dirs = sorted({p.parent for p in _py_files(pkg)})
-    found = [d / "__pycache__" for d in dirs]
-    user_dir = os.environ.get("NUMBA_CACHE_DIR")
-    if user_dir:
-        found += [Path(user_dir) / f"{d.name}_{hashlib.sha1(os.path.abspath(d).encode()).hexdigest()}"
-                  for d in dirs]
+    found = []
+    for root in roots:
+        if root:
+            found += [Path(root) / f"{d.name}_{hashlib.sha1(os.path.abspath(d).encode()).hexdigest()}" for d in dirs]
+        else:
+            found += [d / "__pycache__" for d in dirs]
     return found
 
 
-def drop_caches(pkg: Path) -> int:
-    """Delete the numba cache files (``*.nbi`` index, ``*.nbc`` code) of ``pkg``; returns how many."""
+def drop_caches(pkg: Path, roots: list[str]) -> int:
+    """Delete the numba cache files (``*.nbi`` index, ``*.nbc`` code) of ``pkg`` under ``roots`` (see
+    :func:`cache_dirs`); returns how many."""
     n = 0
-    for cache in cache_dirs(pkg):
+    for cache in cache_dirs(pkg, roots):
         for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
             try:
                 f.unlink()
@@ -163,22 +166,27 @@ class _Lock:
 
 def refresh(pkg: Path = PACKAGE_DIR) -> bool:
     """Drop ``pkg``'s numba caches if its compiled sources changed since the stamp; True when dropped.
+    The stamp also lists the cache roots known to hold only current code (in-tree, and each
+    ``NUMBA_CACHE_DIR`` seen): a root not seen before may hold older code and is emptied on first use.
     Never raises for file-system trouble (a read-only install simply keeps numba's own checks)."""
     try:
         files = _py_files(pkg)
         stats = stat_digest(files)
+        root = os.environ.get("NUMBA_CACHE_DIR", "")
         cache_dir = pkg / "__pycache__"
         stamp_path = cache_dir / STAMP
-        if _read_stamp(stamp_path).get("stat") == stats:
+        stamp = _read_stamp(stamp_path)
+        if stamp.get("stat") == stats and root in stamp.get("roots", ()):
             return False
         sources = content_digest(pkg, compiled_sources(pkg, files))
         cache_dir.mkdir(exist_ok=True)
         with _Lock(cache_dir / f"{STAMP}.lock"):
-            old = _read_stamp(stamp_path)  # again: another process may have refreshed meanwhile
-            dropped = old.get("sources") != sources
-            if dropped:
-                drop_caches(pkg)
-            _write_stamp(stamp_path, {"stat": stats, "sources": sources})
-        return dropped
+            stamp = _read_stamp(stamp_path)  # again: another process may have refreshed meanwhile
+            roots = sorted({"", root, *stamp.get("roots", ())})
+            stale = roots if stamp.get("sources") != sources else [root] if root not in stamp.get("roots", ()) else []
+            if stale:
+                drop_caches(pkg, stale)
+            _write_stamp(stamp_path, {"stat": stats, "sources": sources, "roots": roots})
+        return bool(stale)
     except OSError:
         return False
