@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from sphere_mpc.bench import run_bench
+from sphere_mpc.benchmark import run_bench
 
 
 def main() -> None:

@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
 
-    _add_optional(sub, "bench", "sphere_mpc.bench", "add_arguments", "main",
+    _add_optional(sub, "bench", "sphere_mpc.benchmark", "add_arguments", "main",
                   "MPC step and simulator speed benchmark (ratios against references)")
     _add_optional(sub, "reproduce", "sphere_mpc.experiments.cli", "add_reproduce_arguments", "run_reproduce",
                   "the paper's whole simulation study as a report")

@@ -339,7 +339,7 @@ def test_limit_blas_threads_finds_numpys_openblas():
 @pytest.mark.slow
 def test_bench_quick_reports_the_contract_keys():
     """``sphere-mpc bench`` smoke run: the JSON contract (no timing assertions: speed lives in the bench)."""
-    from sphere_mpc.bench import run_bench
+    from sphere_mpc.benchmark import run_bench
 
     res = run_bench(quick=True)
     for key in ("mpc_fixed_us_median", "mpc_fixed_us_p99", "mpc_relin_us_median", "cvxpy_us_median",

@@ -20,10 +20,6 @@ import numpy as np
 
 from ..params import VehicleParams
 
-#: Spin direction of each rotor about body +z (rotors 1, 3 clockwise from above).
-ROTOR_SPIN_SIGN = np.array([-1.0, 1.0, -1.0, 1.0])
-
-
 def mixer_matrix(vehicle: VehicleParams) -> np.ndarray:
     """Matrix M (4x4) with ``[thrust_n, tau_x_nm, tau_y_nm, tau_z_nm] = M @ rotor_thrusts_n``."""
     d = vehicle.arm_length_m
@@ -57,12 +53,6 @@ def wrench_from_rotor_speeds(vehicle: VehicleParams, rotor_speed_rad_s: np.ndarr
     """Eq. 7: [thrust N, tau_x, tau_y, tau_z N m] from rotor speeds (rad/s), shape (..., 4)."""
     w2 = np.square(np.asarray(rotor_speed_rad_s, dtype=float))
     return (w2 * vehicle.thrust_coeff_n_s2) @ mixer_matrix(vehicle).T
-
-
-def rotor_speeds_from_thrusts(vehicle: VehicleParams, thrusts_n: np.ndarray) -> np.ndarray:
-    """Eq. 3 inverted: w_i = sqrt(F_i / C_T), thrusts clipped to the rotor range first."""
-    f = np.clip(np.asarray(thrusts_n, dtype=float), vehicle.rotor_thrust_min_n, vehicle.rotor_thrust_max_n)
-    return np.sqrt(f / vehicle.thrust_coeff_n_s2)
 
 
 def wrench_constraint(vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -45,10 +45,10 @@ import time
 
 import numpy as np
 
-from .control.base import Measurement
-from .control.mpc import daqp_build, limit_blas_threads
-from .control.mpc_pid import MpcPidController
-from .params import Params, load_params
+from ..control.base import Measurement
+from ..control.mpc import daqp_build, limit_blas_threads
+from ..control.mpc_pid import MpcPidController
+from ..params import Params, load_params
 
 LATENCY_S = 0.030
 
@@ -77,7 +77,7 @@ class _Recorder:
 
 
 def _closed_loop_inputs(params: Params, n_per_run: int) -> list[tuple[float, Measurement, np.ndarray]]:
-    from .sim import Scenario, simulate
+    from ..sim import Scenario, simulate
 
     out = []
     for sc in (Scenario(kind="step", axis="roll", angle_deg=30.0, duration_s=3.0, latency_s=LATENCY_S, seed=0),
@@ -259,8 +259,8 @@ class _SimRun:
     """A 10 s closed-loop tracking simulation with one controller, to be timed (JIT warmed up here)."""
 
     def __init__(self, params: Params, controller: str, duration_s: float) -> None:
-        from .control import make_controller
-        from .sim import Scenario, simulate
+        from ..control import make_controller
+        from ..sim import Scenario, simulate
 
         self.params, self.controller, self.duration_s = params, controller, duration_s
         self._make, self._simulate = make_controller, simulate
@@ -418,7 +418,7 @@ def plot_bench(res: dict, samples: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_write_bytes
+    from ..atomic import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(8.0, 4.8))
     series = [("fixed model (shortcut + DAQP)", "fixed", "C0"), ("fixed model, DAQP every cycle", "daqp", "C1"),
@@ -462,7 +462,7 @@ def main(args) -> int:
     """Entry point of ``sphere-mpc bench``; returns the exit status."""
     out_dir = getattr(args, "out", None)
     if out_dir:
-        from .atomic import atomic_write_text, ensure_output_dir
+        from ..atomic import atomic_write_text, ensure_output_dir
 
         out_dir = ensure_output_dir(out_dir)  # before the run: a bad folder must not cost a whole benchmark
     samples: dict = {}
