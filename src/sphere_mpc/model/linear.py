@@ -55,67 +55,81 @@ def hover_point(params: Params | VehicleParams, z_m: float = 0.0, yaw_rad: float
 
 def dynamics(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Continuous reduced model ``dx/dt = f(x, u)`` (eq. 14 with the physical gyroscopic sign), shape (8,)."""
-    v = _vehicle(params)
-    jx, jy, jz = v.inertia_kg_m2
-    _, phi, th, _, _, p, q, r = x
-    sp, cp = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(th), math.cos(th)
-    tt = st / ct
-    return np.array([
-        x[4],
-        p + q * sp * tt + r * cp * tt,
-        q * cp - r * sp,
-        (q * sp + r * cp) / ct,
-        u[0] / v.mass_kg * ct * cp - v.gravity_m_s2,
-        (u[1] + (jy - jz) * q * r) / jx,
-        (u[2] + (jz - jx) * p * r) / jy,
-        (u[3] + (jx - jy) * p * q) / jz,
-    ])
+    return _eq14(params, x, u)[2]
 
 
 def jacobians(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Analytic Jacobians ``(A_c = df/dx (8x8), B_c = df/du (8x4))`` of :func:`dynamics` (eq. 17-18)."""
+    a_c, b_c, _ = _eq14(params, x, u)
+    return a_c, b_c
+
+
+def _eq14(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, lift_coupling: bool = True
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A_c, B_c, f)`` at ``(x, u)`` from the one compiled implementation :func:`_nb_eq14`."""
     v = _vehicle(params)
     jx, jy, jz = v.inertia_kg_m2
-    m = v.mass_kg
-    _, phi, th, _, _, p, q, r = x
+    x = np.ascontiguousarray(x, dtype=float).reshape(N_STATES)
+    u = np.ascontiguousarray(u, dtype=float).reshape(N_INPUTS)
+    a_c, b_c, f0 = np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_INPUTS)), np.empty(N_STATES)
+    _nb_eq14(x, u, float(v.mass_kg), float(v.gravity_m_s2), float(jx), float(jy), float(jz), a_c, b_c, f0,
+             bool(lift_coupling))
+    return a_c, b_c, f0
+
+
+@numba.njit(cache=True)
+def _nb_eq14(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx: float, jy: float, jz: float,
+             a_c: np.ndarray, b_c: np.ndarray, f0: np.ndarray, lift_coupling: bool) -> None:
+    """Eq. 14 ``f(x, u)`` into ``f0`` and its analytic Jacobians (eq. 17-18) into ``a_c``, ``b_c``: the one
+    implementation behind :func:`dynamics`, :func:`jacobians` and :func:`linearize`.
+    ``lift_coupling=False`` zeroes ``dz''/dphi`` and ``dz''/dtheta`` (see :func:`linearize`)."""
+    phi, th = x[1], x[2]
+    p, q, r = x[5], x[6], x[7]
     sp, cp = math.sin(phi), math.cos(phi)
     st, ct = math.sin(th), math.cos(th)
     tt = st / ct
     sec2 = 1.0 / (ct * ct)
-    a = np.zeros((N_STATES, N_STATES))
-    a[0, 4] = 1.0
+    f0[0] = x[4]
+    f0[1] = p + q * sp * tt + r * cp * tt
+    f0[2] = q * cp - r * sp
+    f0[3] = (q * sp + r * cp) / ct
+    f0[4] = u[0] / mass * ct * cp - gravity
+    f0[5] = (u[1] + (jy - jz) * q * r) / jx
+    f0[6] = (u[2] + (jz - jx) * p * r) / jy
+    f0[7] = (u[3] + (jx - jy) * p * q) / jz
+    a_c[:, :] = 0.0
+    a_c[0, 4] = 1.0
     # phi_dot = p + (q sp + r cp) tan(th)
-    a[1, 1] = (q * cp - r * sp) * tt
-    a[1, 2] = (q * sp + r * cp) * sec2
-    a[1, 5] = 1.0
-    a[1, 6] = sp * tt
-    a[1, 7] = cp * tt
+    a_c[1, 1] = (q * cp - r * sp) * tt
+    a_c[1, 2] = (q * sp + r * cp) * sec2
+    a_c[1, 5] = 1.0
+    a_c[1, 6] = sp * tt
+    a_c[1, 7] = cp * tt
     # theta_dot = q cp - r sp
-    a[2, 1] = -q * sp - r * cp
-    a[2, 6] = cp
-    a[2, 7] = -sp
+    a_c[2, 1] = -q * sp - r * cp
+    a_c[2, 6] = cp
+    a_c[2, 7] = -sp
     # psi_dot = (q sp + r cp) / ct
-    a[3, 1] = (q * cp - r * sp) / ct
-    a[3, 2] = (q * sp + r * cp) * st * sec2
-    a[3, 6] = sp / ct
-    a[3, 7] = cp / ct
+    a_c[3, 1] = (q * cp - r * sp) / ct
+    a_c[3, 2] = (q * sp + r * cp) * st * sec2
+    a_c[3, 6] = sp / ct
+    a_c[3, 7] = cp / ct
     # z_ddot = u0/m ct cp - g
-    a[4, 1] = -u[0] / m * ct * sp
-    a[4, 2] = -u[0] / m * st * cp
+    if lift_coupling:
+        a_c[4, 1] = -u[0] / mass * ct * sp
+        a_c[4, 2] = -u[0] / mass * st * cp
     # Euler's equations
-    a[5, 6] = (jy - jz) * r / jx
-    a[5, 7] = (jy - jz) * q / jx
-    a[6, 5] = (jz - jx) * r / jy
-    a[6, 7] = (jz - jx) * p / jy
-    a[7, 5] = (jx - jy) * q / jz
-    a[7, 6] = (jx - jy) * p / jz
-    b = np.zeros((N_STATES, N_INPUTS))
-    b[4, 0] = ct * cp / m
-    b[5, 1] = 1.0 / jx
-    b[6, 2] = 1.0 / jy
-    b[7, 3] = 1.0 / jz
-    return a, b
+    a_c[5, 6] = (jy - jz) * r / jx
+    a_c[5, 7] = (jy - jz) * q / jx
+    a_c[6, 5] = (jz - jx) * r / jy
+    a_c[6, 7] = (jz - jx) * p / jy
+    a_c[7, 5] = (jx - jy) * q / jz
+    a_c[7, 6] = (jx - jy) * p / jz
+    b_c[:, :] = 0.0
+    b_c[4, 0] = ct * cp / mass
+    b_c[5, 1] = 1.0 / jx
+    b_c[6, 2] = 1.0 / jy
+    b_c[7, 3] = 1.0 / jz
 
 
 _PADE13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
@@ -242,51 +256,9 @@ def _expm(a: np.ndarray) -> np.ndarray:
 def _nb_linearize(x: np.ndarray, u: np.ndarray, mass: float, gravity: float, jx: float, jy: float, jz: float,
                   dt_s: float, pade: np.ndarray, a_c: np.ndarray, b_c: np.ndarray, f0: np.ndarray,
                   lift_coupling: bool) -> np.ndarray:
-    """:func:`jacobians` and :func:`dynamics` (the same formulas) into ``a_c``, ``b_c``, ``f0`` and the
-    augmented ZOH exponential ``e^([A_c B_c f0; 0] dt)`` (13 x 13) returned, in one compiled call.
-    ``lift_coupling=False`` zeroes ``dz''/dphi`` and ``dz''/dtheta`` (see :func:`linearize`)."""
-    phi, th = x[1], x[2]
-    p, q, r = x[5], x[6], x[7]
-    sp, cp = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(th), math.cos(th)
-    tt = st / ct
-    sec2 = 1.0 / (ct * ct)
-    f0[0] = x[4]
-    f0[1] = p + q * sp * tt + r * cp * tt
-    f0[2] = q * cp - r * sp
-    f0[3] = (q * sp + r * cp) / ct
-    f0[4] = u[0] / mass * ct * cp - gravity
-    f0[5] = (u[1] + (jy - jz) * q * r) / jx
-    f0[6] = (u[2] + (jz - jx) * p * r) / jy
-    f0[7] = (u[3] + (jx - jy) * p * q) / jz
-    a_c[:, :] = 0.0
-    a_c[0, 4] = 1.0
-    a_c[1, 1] = (q * cp - r * sp) * tt
-    a_c[1, 2] = (q * sp + r * cp) * sec2
-    a_c[1, 5] = 1.0
-    a_c[1, 6] = sp * tt
-    a_c[1, 7] = cp * tt
-    a_c[2, 1] = -q * sp - r * cp
-    a_c[2, 6] = cp
-    a_c[2, 7] = -sp
-    a_c[3, 1] = (q * cp - r * sp) / ct
-    a_c[3, 2] = (q * sp + r * cp) * st * sec2
-    a_c[3, 6] = sp / ct
-    a_c[3, 7] = cp / ct
-    if lift_coupling:
-        a_c[4, 1] = -u[0] / mass * ct * sp
-        a_c[4, 2] = -u[0] / mass * st * cp
-    a_c[5, 6] = (jy - jz) * r / jx
-    a_c[5, 7] = (jy - jz) * q / jx
-    a_c[6, 5] = (jz - jx) * r / jy
-    a_c[6, 7] = (jz - jx) * p / jy
-    a_c[7, 5] = (jx - jy) * q / jz
-    a_c[7, 6] = (jx - jy) * p / jz
-    b_c[:, :] = 0.0
-    b_c[4, 0] = ct * cp / mass
-    b_c[5, 1] = 1.0 / jx
-    b_c[6, 2] = 1.0 / jy
-    b_c[7, 3] = 1.0 / jz
+    """:func:`_nb_eq14` into ``a_c``, ``b_c``, ``f0`` and the augmented ZOH exponential
+    ``e^([A_c B_c f0; 0] dt)`` (13 x 13) returned, in one compiled call."""
+    _nb_eq14(x, u, mass, gravity, jx, jy, jz, a_c, b_c, f0, lift_coupling)
     n, m = 8, 4
     aug = np.zeros((n + m + 1, n + m + 1))
     for i in range(n):
@@ -372,7 +344,7 @@ def linearize(params: Params | VehicleParams, x: np.ndarray, u: np.ndarray, dt_s
     v = _vehicle(params)
     jx, jy, jz = v.inertia_kg_m2
     a_c, b_c, f0 = np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_INPUTS)), np.empty(N_STATES)
-    # jacobians(), dynamics() and zoh() in one compiled call (the same formulas; tested against them)
+    # eq. 14, its Jacobians and the ZOH in one compiled call (the ZOH tested against scipy's expm)
     e = _nb_linearize(x, u, float(v.mass_kg), float(v.gravity_m_s2), float(jx), float(jy), float(jz), float(dt_s),
                       _PADE13, a_c, b_c, f0, bool(lift_coupling))
     n, m = N_STATES, N_INPUTS
