@@ -20,6 +20,7 @@ import numpy as np
 
 from ..params import VehicleParams
 
+
 def mixer_matrix(vehicle: VehicleParams) -> np.ndarray:
     """Matrix M (4x4) with ``[thrust_n, tau_x_nm, tau_y_nm, tau_z_nm] = M @ rotor_thrusts_n``."""
     d = vehicle.arm_length_m
