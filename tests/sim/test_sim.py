@@ -56,6 +56,13 @@ def test_loss_rate_within_binomial_bounds():
     assert link.dropped == lost and link.sent == n
 
 
+@pytest.mark.parametrize("latency_s, loss", [(-0.001, 0.0), (math.inf, 0.0), (math.nan, 0.0), (0.0, 1.0),
+                                             (0.0, -0.1), (0.0, math.nan)])
+def test_link_channel_rejects_bad_latency_and_loss(latency_s, loss):
+    with pytest.raises(ConfigError):
+        LinkChannel(latency_s, loss)
+
+
 @pytest.mark.parametrize("timing", [TimingParams(), TimingParams(plant_rate_hz=1200, imu_rate_hz=500,
                                                                  inner_rate_hz=250, outer_rate_hz=50)])
 def test_scheduler_tick_counts_are_exact(timing):

@@ -1,4 +1,4 @@
-"""Transports (UDP, serial) and the SITL side's injectable latency and loss.
+"""Transports (UDP, serial) and the SITL side's injectable latency and loss (the simulator's channel model).
 
 A transport moves opaque chunks of bytes: ``receive()`` drains what has arrived without blocking and
 returns ``(data, peer, datagram)`` tuples (``datagram`` True when ``data`` ends at a packet boundary, so the
@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, LinkError
+from ..sim.link import LinkChannel
 
 Peer = Any  # (host, port) for UDP, "serial" for a serial port
 MAX_DATAGRAM = 65535
@@ -204,25 +205,24 @@ class _Due:
 
 
 class Impairment:
-    """Delays items by ``latency_s`` (FIFO) and drops each with probability ``loss_probability`` (seeded)."""
+    """A FIFO of items crossing a :class:`~sphere_mpc.sim.link.LinkChannel` (the package's one latency and loss
+    model, seeded by ``seed``): ``push`` sends, ``pop_due`` returns the items whose arrival time has come."""
 
     def __init__(self, latency_s: float = 0.0, loss_probability: float = 0.0, seed: int = 0) -> None:
-        if not (latency_s >= 0.0 and latency_s < 3600.0):
-            raise ConfigError(f"latency must be in [0, 3600) s, got {latency_s!r}")
-        if not 0.0 <= loss_probability <= 1.0:
-            raise ConfigError(f"loss probability must be in [0, 1], got {loss_probability!r}")
-        self.latency_s = float(latency_s)
-        self.loss_probability = float(loss_probability)
-        self._rng = np.random.default_rng(seed)
+        self.channel = LinkChannel(latency_s, loss_probability, np.random.default_rng(seed))
+        self.latency_s = self.channel.latency_s
+        self.loss_probability = self.channel.loss_probability
         self._queue: list[_Due] = []
         self._seq = itertools.count()
-        self.dropped = 0
+
+    @property
+    def dropped(self) -> int:
+        return self.channel.dropped
 
     def push(self, now_s: float, item: Any) -> None:
-        if self.loss_probability > 0.0 and self._rng.random() < self.loss_probability:
-            self.dropped += 1
-            return
-        heapq.heappush(self._queue, _Due(now_s + self.latency_s, next(self._seq), item))
+        arrival_s = self.channel.send(now_s)
+        if arrival_s is not None:
+            heapq.heappush(self._queue, _Due(arrival_s, next(self._seq), item))
 
     def pop_due(self, now_s: float) -> list[Any]:
         out = []
