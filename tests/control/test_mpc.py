@@ -48,8 +48,9 @@ def test_prediction_matrices_match_brute_force_rollout():
 
 
 def cvxpy_reference(params: Params, model, x0, ref, dist=None, u_ref=None, terminal_p=None, horizon=None,
-                    rotor=True, angle_limit=None, rate_limit=None):
-    """The same MPC posed independently (states as variables, wrench inputs, mixer constraints)."""
+                    rotor=True, angle_limit=None, rate_limit=None, with_cost=False):
+    """The same MPC posed independently (states as variables, wrench inputs, mixer constraints); with
+    ``with_cost`` also its optimal objective (Algorithm 1's J, constants included)."""
     mp = params.mpc
     n = horizon or mp.horizon
     w = np.diag(np.square(mp.wq))
@@ -79,6 +80,8 @@ def cvxpy_reference(params: Params, model, x0, ref, dist=None, u_ref=None, termi
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     assert prob.status == cp.OPTIMAL
+    if with_cost:
+        return u.value, x.value[1:], prob.value
     return u.value, x.value[1:]
 
 
@@ -132,13 +135,13 @@ def test_qp_with_reference_trajectory_and_relinearised_model_matches_cvxpy():
     u_lin = np.array([14.0, 0.0, 0.0, 0.0])
     model = linearize(params, x0, u_lin, params.mpc.step_s)
     ref = np.column_stack([np.linspace(1.0, 1.2, 20), rng.uniform(-0.5, 0.5, (20, 3))])
-    res = mpc.solve(x0, ref, model=model, u_ref=u_lin)
+    res = mpc.solve(x0, ref, mode="relinearised", model=model, u_ref=u_lin)
     assert res.ok
     u_cv, x_cv = cvxpy_reference(params, model, x0, ref, u_ref=u_lin)
     np.testing.assert_allclose(res.plan, u_cv, atol=5e-5)
     np.testing.assert_allclose(res.states, x_cv, atol=1e-5)
     # a second call reuses the re-linearised solver (warm start) and must give the same answer
-    res2 = mpc.solve(x0, ref, model=model, u_ref=u_lin)
+    res2 = mpc.solve(x0, ref, mode="relinearised", model=model, u_ref=u_lin)
     np.testing.assert_allclose(res2.plan, res.plan, atol=1e-9)
 
 
@@ -154,7 +157,7 @@ def test_relinearised_fast_path_matches_cvxpy_and_generic_path(big):
     ref = np.array([1.1, -0.3, 0.4, 0.0]) if big else np.array([1.0, 0.36, -0.15, 0.2])
     d = np.array([0.0, 0.01, 0.0, 0.0])
     mpc = LinearMPC(params)
-    res = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)
+    res = mpc.solve(x0, ref, mode="relinearised", model=model, u_ref=u_lin, disturbance=d)
     assert res.ok
     u_cv, x_cv = cvxpy_reference(params, model, x0, ref, dist=d, u_ref=u_lin)
     np.testing.assert_allclose(res.plan, u_cv, atol=1e-4)
@@ -162,17 +165,18 @@ def test_relinearised_fast_path_matches_cvxpy_and_generic_path(big):
     f = _rotor_thrusts(params, res.plan)
     assert np.any(np.isclose(f, 0.0, atol=1e-6) | np.isclose(f, 9.5, atol=1e-6)) == big
     # the generic path (an (N, 4) reference with the same rows) gives the same answer
-    res_g = mpc.solve(x0, np.tile(ref, (mpc.horizon, 1)), model=model, u_ref=u_lin, disturbance=d)
+    relin = {"mode": "relinearised", "model": model, "u_ref": u_lin, "disturbance": d}
+    res_g = mpc.solve(x0, np.tile(ref, (mpc.horizon, 1)), **relin)
     np.testing.assert_allclose(res.plan, res_g.plan, atol=1e-6)
     # rates without the disturbance term (Tm) = full prediction minus the Sdbar d part
-    fresh = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)  # nothing formed yet: lazy path
+    fresh = mpc.solve(x0, ref, **relin)  # nothing formed yet: lazy path
     for k in (0, 1, 5):
         np.testing.assert_allclose(fresh.rates_at(k, include_disturbance=False),
                                    res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
         np.testing.assert_allclose(res.rates_at(k, include_disturbance=False),
                                    res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8], atol=1e-6)
         # the compiled first-input-and-rates pass (Tm) of the re-linearised path
-        lazy = mpc.solve(x0, ref, model=model, u_ref=u_lin, disturbance=d)
+        lazy = mpc.solve(x0, ref, **relin)
         np.testing.assert_allclose(lazy.input_and_rates(k), np.concatenate(
             [res_g.plan[0], res_g.states[k, 5:8] - res_g.disturbance_states[k, 5:8]]), atol=1e-6)
 
@@ -349,3 +353,73 @@ def test_bench_quick_reports_the_contract_keys():
     assert 0.0 < res["qp_constrained_fraction"] < 1.0  # rotor limits active in part of the cycles
     assert res["detector_fired_cycles"] > 0 and res["fallbacks"] == 0
     assert res["cvxpy_max_plan_diff"] < 0.1 and res["osqp_direct_max_plan_diff"] < 0.1  # same QP
+
+
+@pytest.mark.parametrize("path", ["shortcut", "daqp", "generic", "relin-fast", "relin-fast-daqp", "relin-generic",
+                                  "terminal"])
+def test_cost_is_the_plans_objective_with_its_constants_on_every_path(path):
+    """``MpcResult.cost`` equals the optimal objective of the same MPC posed in CVXPY (J with every constant),
+    whichever path solved it: the unconstrained shortcut, DAQP, the generic path, the re-linearised ones."""
+    params = _params(terminal_cost=True) if path == "terminal" else Params()
+    mpc = LinearMPC(params)
+    x0, _ = hover_point(params, z_m=1.0)
+    big = path in ("daqp", "relin-fast-daqp", "generic", "terminal")
+    x0[1:4] = [0.2, -0.1, 0.05]
+    x0[4:] = [0.3, 1.5, -1.0, 0.4] if big else [0.01, 0.02, -0.01, 0.0]
+    ref = np.array([1.1, -0.3, 0.4, 0.0]) if big else np.array([1.0, 0.21, -0.1, 0.05])
+    d = np.array([0.0, 0.01, -0.02, 0.0])
+    model, u_ref, kw = mpc.model, None, {}
+    if path.startswith("relin"):
+        u_ref = np.array([params.vehicle.hover_thrust_n / (np.cos(0.2) * np.cos(0.1)), 0.0, 0.0, 0.0])
+        model = linearize(params, x0, u_ref, params.mpc.step_s)
+        kw = {"mode": "relinearised", "model": model, "u_ref": u_ref}
+    if path == "daqp":
+        mpc.unconstrained_shortcut = False
+    reference = np.tile(ref, (mpc.horizon, 1)) if path in ("generic", "relin-generic") else ref
+    p = mpc.terminal_weight(model) if path == "terminal" else None
+    res = mpc.solve(x0, reference, disturbance=d, **kw)
+    assert res.ok
+    if path in ("shortcut", "relin-fast"):
+        assert res.iterations == 0  # the unconstrained minimiser was the optimum
+    elif path in ("daqp", "relin-fast-daqp"):
+        assert res.iterations > 0
+    _, _, j_cv = cvxpy_reference(params, model, x0, reference, dist=d, u_ref=u_ref, terminal_p=p, with_cost=True)
+    assert res.cost == pytest.approx(j_cv, rel=1e-6)
+    assert res.cost > 0.0
+
+
+def test_cost_summed_term_by_term_over_the_plan():
+    """The cost is Algorithm 1's J evaluated on the returned plan and states (no solver involved)."""
+    params = Params()
+    mpc = LinearMPC(params)
+    x0 = np.array([1.0, 0.1, -0.05, 0.0, 0.1, 0.3, -0.2, 0.1])
+    ref = np.array([1.2, 0.5, 0.0, 0.0])
+    res = mpc.solve(x0, ref)
+    w, r = np.square(params.mpc.wq), np.square(params.mpc.wr)
+    ur = np.array([params.vehicle.hover_thrust_n, 0, 0, 0])
+    j = sum(w @ (res.states[k, :4] - ref) ** 2 + r @ (res.plan[k] - ur) ** 2 for k in range(mpc.horizon))
+    assert res.cost == pytest.approx(j, rel=1e-12)
+    assert mpc.solve(np.full(8, np.nan), ref).cost is None
+
+
+def test_solve_mode_must_match_the_model_argument():
+    from sphere_mpc.errors import ConfigError
+
+    params = Params()
+    mpc = LinearMPC(params)
+    x0, u0 = hover_point(params, z_m=1.0)
+    model = linearize(params, x0, u0, params.mpc.step_s)
+    with pytest.raises(ConfigError, match="relinearised"):
+        mpc.solve(x0, np.zeros(4), model=model)  # the old silent switch
+    with pytest.raises(ConfigError, match="needs model="):
+        mpc.solve(x0, np.zeros(4), mode="relinearised")
+    with pytest.raises(ConfigError, match="u_ref"):
+        mpc.solve(x0, np.zeros(4), u_ref=u0 * 1.1)
+    with pytest.raises(ConfigError, match="mode must be"):
+        mpc.solve(x0, np.zeros(4), mode="adaptive")
+    # the fixed mode by name or default, and the re-linearised mode at the hover point: the same plan
+    a = mpc.solve(x0, np.array([1.0, 0.1, 0.0, 0.0]))
+    b = mpc.solve(x0, np.array([1.0, 0.1, 0.0, 0.0]), mode="fixed")
+    c = mpc.solve(x0, np.array([1.0, 0.1, 0.0, 0.0]), mode="relinearised", model=model)
+    np.testing.assert_allclose(b.plan, a.plan, atol=1e-12)
+    np.testing.assert_allclose(c.plan, a.plan, atol=1e-8)

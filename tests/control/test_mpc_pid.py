@@ -279,12 +279,12 @@ def test_relinearised_lift_coupling_makes_the_attitude_an_altitude_actuator():
     mask[4, 1:3] = False
     np.testing.assert_array_equal(frozen.A_c[mask], coupled.A_c[mask])
     np.testing.assert_array_equal(frozen.f_lin, coupled.f_lin)
-    tau_c_hi = mpc.solve(x, ref, model=coupled, u_ref=u_hi).first_input()[1]
-    tau_c_lin = mpc.solve(x, ref, model=coupled, u_ref=u_lin).first_input()[1]
+    tau_c_hi = mpc.solve(x, ref, mode="relinearised", model=coupled, u_ref=u_hi).first_input()[1]
+    tau_c_lin = mpc.solve(x, ref, mode="relinearised", model=coupled, u_ref=u_lin).first_input()[1]
     assert tau_c_hi > 1.8 * tau_fixed  # the plan climbs; rolling further sheds lift
     assert tau_c_lin < 0.8 * tau_fixed  # rolling sheds lift the thrust reference does not give back
     for u_r in (u_lin, u_hi):
-        tau_f = mpc.solve(x, ref, model=frozen, u_ref=u_r).first_input()[1]
+        tau_f = mpc.solve(x, ref, mode="relinearised", model=frozen, u_ref=u_r).first_input()[1]
         assert tau_f == pytest.approx(tau_fixed, rel=1e-6)
 
 

@@ -2,13 +2,8 @@
 
 Prediction (Algorithm 1 lines 7-22) over ``N`` steps of ``dt`` with the absolute affine model
 ``x[k+1] = A x[k] + B u[k] + Dd d + o`` (``o`` = the model's ``offset``, gravity at hover; ``Dd d`` the
-disturbance term of Algorithm 2)::
-
-    X = [x_1; ...; x_N] = Tbar x_0 + Sbar U + Sdbar d + sbar
-    Tbar = [A; A^2; ...; A^N]        (8N x 8)
-    Sbar[i, j] = A^(i-j) B, i >= j   (8N x 4N, block lower triangular)
-    Sdbar[i]  = sum_{k<i} A^k Dd     (8N x 4: the same disturbance in every step)
-    sbar[i]   = sum_{k<i} A^k o      (8N)
+disturbance term of Algorithm 2), condensed to ``X = Tbar x_0 + Sbar U + Sdbar d + sbar``
+(:mod:`.condensing`); the QP is solved by DAQP through :mod:`.qp`.
 
 Cost (Algorithm 1 lines 4-6, 26-29; ``Q = C' Wq' Wq C``, ``R = Wr' Wr``, radians, squared as written)::
 
@@ -17,7 +12,8 @@ Cost (Algorithm 1 lines 4-6, 26-29; ``Q = C' Wq' Wq C``, ``R = Wr' Wr``, radians
 with ``x_ref,k = C' r_k`` (so ``x' Q x_ref = x' C' W r``: the paper's ``K = -2 (Wq' Wq) C`` term) and
 ``u_r`` the input reference (hover thrust m g, zero torques). With ``terminal_cost`` the last stage weight
 ``Q`` is replaced by the DARE solution ``P`` of (A, B, Q, R), which makes the unconstrained first move
-the infinite-horizon discrete LQR feedback.
+the infinite-horizon discrete LQR feedback. ``MpcResult.cost`` is this J of the returned plan, with every
+constant (the same number whichever path solved the QP).
 
 Constraints: per-rotor thrust ``rotor_thrust_min_n <= F_i <= rotor_thrust_max_n`` (DESIGN.md reading of
 Table II). ``u_k = M F_k`` (mixer, eq. 7) is invertible, so the QP is posed in the rotor thrusts
@@ -27,23 +23,22 @@ wrenches ``u``. Optional angle (|phi|, |theta|) and body-rate (|p|, |q|, |r|) bo
 soft constraints (DAQP ``sense = 8``: exact when feasible, minimally violated otherwise, so a
 disturbance that pushes the state outside them never makes the QP infeasible).
 
-Fixed model: H is constant; DAQP is set up (Cholesky factor) once and each solve only updates the
-linear term ``f`` (one matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the
-previous active set; in the controller the whole fixed-model step (detector, delay prediction, the
-unconstrained check, Tm, command) is one compiled call (``mpc_pid._nb_outer_step`` on
-``fixed_step_terms``, then ``finish_fixed_step``). Re-linearised model: H and f are rebuilt from the given
-model every cycle by a compiled kernel that uses the block-Toeplitz structure of the output rows
-(``_nb_condense``), factored by LAPACK; see ``_solve_relin_fast``.
+Two modes, chosen by ``LinearMPC.solve(mode=...)``. Fixed model (``"fixed"``, the default): H is
+constant; DAQP is set up (Cholesky factor) once and each solve only updates the linear term ``f`` (one
+matrix-vector product ``[Fx Fr Fd f0] [x; r; d; 1]``) and warm-starts from the previous active set; in the
+controller the whole fixed-model step (detector, delay prediction, the unconstrained check, Tm, command) is
+one compiled call (``mpc_pid._nb_outer_step`` on ``fixed_step_terms``, then ``finish_fixed_step``).
+Re-linearised model (``"relinearised"``, with ``model=``): H and f are rebuilt from the given model every
+cycle by a compiled kernel that uses the block-Toeplitz structure of the output rows
+(:func:`.condensing._nb_condense`), factored by LAPACK; see ``_solve_relin_fast``.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from dataclasses import dataclass
+from enum import StrEnum
 
-import daqp
 import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
@@ -53,25 +48,32 @@ from ..errors import ConfigError
 from ..model.linear import C_OUTPUT, N_INPUTS, N_OUTPUTS, N_STATES, DiscreteModel, hover_model, zoh
 from ..model.mixer import mixer_matrix
 from ..params import Params
+from .condensing import (
+    DISTURBANCE_STATES,
+    PredictionMatrices,
+    _nb_condense,
+    dense_qp_terms,
+    disturbance_matrix,
+    prediction_matrices,
+)
 from .delay import _NO_PIECES, _nb_propagate
+from .qp import DaqpModels, QpFailure, QpStatus, daqp_build, qp_solver_build, qp_status
 
-#: States the disturbance term acts on (Algorithm 2: z-rate and body rates): z_dot, p, q, r.
-DISTURBANCE_STATES = (4, 5, 6, 7)
+# re-exported: callers import these from here (the QP and condensing pieces live in .qp and .condensing)
+__all__ = ["DISTURBANCE_STATES", "LinearMPC", "MpcResult", "PredictionMatrices", "QpStatus", "SolveMode",
+           "daqp_build", "disturbance_matrix", "limit_blas_threads", "prediction_matrices", "qp_solver_build"]
+
+
+class SolveMode(StrEnum):
+    """Which QP :meth:`LinearMPC.solve` poses: the fixed model's (factored once) or a re-linearised model's."""
+
+    FIXED = "fixed"
+    RELINEARISED = "relinearised"
+
+
 _ANGLE_STATES = (1, 2)
 _RATE_STATES = (5, 6, 7)
 
-#: DAQP exit flags accepted as a solution: 1 optimal, 2 optimal with soft constraints violated.
-_DAQP_OK = (1, 2)
-_DAQP_STATUS = {1: "optimal", 2: "soft-optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
-                -4: "iteration-limit", -5: "nonconvex", -6: "overdetermined-initial-set", -7: "time-limit"}
-
-
-def disturbance_matrix() -> np.ndarray:
-    """``E (8x4)``: unit columns on z_dot, p, q, r; Algorithm 2's ``Dd = Dvalue * E``."""
-    e = np.zeros((N_STATES, len(DISTURBANCE_STATES)))
-    for j, i in enumerate(DISTURBANCE_STATES):
-        e[i, j] = 1.0
-    return e
 
 
 # ----- compiled kernels (numba): the per-cycle arithmetic without numpy's per-call overhead ---------------
@@ -148,83 +150,6 @@ def _nb_rollout_input_rates(a: np.ndarray, bw: np.ndarray, off: np.ndarray, dvec
 
 
 @numba.njit(cache=True)
-def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.ndarray, x: np.ndarray,
-                 ref: np.ndarray, wq: np.ndarray, rw: np.ndarray, ur_term: np.ndarray, horizon: int,
-                 h: np.ndarray, f: np.ndarray) -> None:
-    """Re-linearised QP data for a held reference, stage costs on the outputs only (no terminal cost).
-
-    With ``G_k = C A^k Bw`` (4x4, C = [I4 0]) the output rows of Sbar are block Toeplitz,
-    ``Sy[k, j] = G_(k-j)`` (k >= j), so ``H = 2 (Sy' W Sy + Rw)`` has blocks (i >= j)
-    ``H_ij = 2 sum_{l=0}^{N-1-i} G_l' W G_(l+i-j) (+ 2 Rw on the diagonal)``: cumulative sums over l, O(N^2)
-    4x4 products instead of the O(N^3) dense product. ``f = 2 Sy' W (y_free - r) - 2 (I kron M'R) u_r``
-    with ``y_free`` the outputs of the free response ``x+ = A x + dvec + offset`` from x.
-    Fills ``h (4N x 4N)`` and ``f (4N,)``.
-    """
-    n = a.shape[0]
-    big_n = horizon
-    g = np.zeros((big_n, 4, 4))  # G_k
-    cp = np.zeros((4, n))  # C A^k
-    for i in range(4):
-        cp[i, i] = 1.0
-    tmp = np.zeros((4, n))
-    for k in range(big_n):
-        for i in range(4):
-            for j in range(4):
-                s = 0.0
-                for l in range(n):
-                    s += cp[i, l] * bw[l, j]
-                g[k, i, j] = s
-        for i in range(4):
-            for j in range(n):
-                s = 0.0
-                for l in range(n):
-                    s += cp[i, l] * a[l, j]
-                tmp[i, j] = s
-        cp[:, :] = tmp
-    # free response error e_k = y_(k+1) - r, k = 0..N-1
-    e = np.zeros((big_n, 4))
-    xf = x.copy()
-    xn = np.empty(n)
-    for k in range(big_n):
-        for i in range(n):
-            s = offset[i] + dvec[i]
-            for l in range(n):
-                s += a[i, l] * xf[l]
-            xn[i] = s
-        xf[:] = xn
-        for i in range(4):
-            e[k, i] = wq[i] * (xf[i] - ref[i])  # W e_k (W diagonal)
-    # f_j = 2 sum_{k >= j} G_(k-j)' W e_k - 2 ur_term
-    for j in range(big_n):
-        for b in range(4):
-            s = 0.0
-            for k in range(j, big_n):
-                for i in range(4):
-                    s += g[k - j, i, b] * e[k, i]
-            f[4 * j + b] = 2.0 * s - 2.0 * ur_term[b]
-    # H blocks via cumulative sums P_d(m) = sum_{l<=m} G_l' W G_(l+d)
-    acc = np.zeros((4, 4))
-    for d in range(big_n):
-        acc[:, :] = 0.0
-        for m in range(big_n - d):
-            for p in range(4):
-                for q in range(4):
-                    s = 0.0
-                    for i in range(4):
-                        s += g[m, i, p] * wq[i] * g[m + d, i, q]
-                    acc[p, q] += s
-            ii = big_n - 1 - m  # block row i with N-1-i = m
-            jj = ii - d
-            for p in range(4):
-                for q in range(4):
-                    v = 2.0 * acc[p, q]
-                    if d == 0:
-                        v += 2.0 * rw[p, q]
-                    h[4 * ii + p, 4 * jj + q] = v
-                    h[4 * jj + q, 4 * ii + p] = v
-
-
-@numba.njit(cache=True)
 def _nb_fixed_step(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k: np.ndarray, ref: np.ndarray,
                    d: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, x0: np.ndarray,
                    z: np.ndarray, w: np.ndarray, ur: np.ndarray) -> int:
@@ -264,52 +189,39 @@ def _warm_up_kernels() -> None:
     _WARM[0] = True
 
 
-@dataclass(frozen=True)
-class PredictionMatrices:
-    """Condensed prediction ``X = Tbar x0 + Sbar U + Sdbar d + sbar`` (see module docstring)."""
-
-    Tbar: np.ndarray  # (8N, 8)
-    Sbar: np.ndarray  # (8N, 4N)
-    Sdbar: np.ndarray  # (8N, 4)
-    sbar: np.ndarray  # (8N,)
-
-
-def prediction_matrices(a: np.ndarray, b: np.ndarray, dd: np.ndarray, offset: np.ndarray,
-                        horizon: int) -> PredictionMatrices:
-    """Build Tbar, Sbar, Sdbar, sbar for ``x+ = A x + B u + Dd d + offset`` over ``horizon`` steps."""
-    n, m = b.shape
-    big_n = horizon
-    powers = np.empty((big_n + 1, n, n))
-    powers[0] = np.eye(n)
-    for k in range(1, big_n + 1):
-        powers[k] = a @ powers[k - 1]
-    psum = np.cumsum(powers[:big_n], axis=0)  # psum[i] = sum_{k<=i} A^k
-    tbar = powers[1:].reshape(big_n * n, n)
-    ab = np.concatenate([powers[:big_n] @ b, np.zeros((1, n, m))], axis=0)  # ab[k] = A^k B, ab[N] = 0
-    idx = np.arange(big_n)[:, None] - np.arange(big_n)[None, :]
-    idx = np.where(idx >= 0, idx, big_n)
-    sbar = ab[idx].transpose(0, 2, 1, 3).reshape(big_n * n, big_n * m)
-    sdbar = (psum @ dd).reshape(big_n * n, dd.shape[1])
-    s_off = (psum @ offset).reshape(big_n * n)
-    return PredictionMatrices(Tbar=tbar, Sbar=sbar, Sdbar=sdbar, sbar=s_off)
-
-
 class MpcResult:
-    """One MPC solve: the whole plan, the predicted states, status and timing.
+    """One MPC solve: the whole plan, the predicted states, status, cost and timing.
 
     ``plan (N, 4)``: wrenches [thrust N, tau_x, tau_y, tau_z N m] for steps 0..N-1; ``states (N, 8)``:
     predicted x_1..x_N; ``disturbance_states (N, 8)``: the part of ``states`` due to the disturbance
-    term alone (``Sdbar d``). From the fast fixed-model path these are formed on first access only.
+    term alone (``Sdbar d``); ``cost``: the objective J of Algorithm 1 (module docstring) of this plan, every
+    constant included, ``None`` for a failed solve. From the fast paths these are formed on first access only.
     """
 
-    __slots__ = ("_plan", "_states", "_dstates", "_src", "status", "ok", "solve_time_s", "iterations", "cost")
+    __slots__ = ("_plan", "_states", "_dstates", "_src", "_cost", "_cost_terms", "status", "ok", "solve_time_s",
+                 "iterations")
 
     def __init__(self, plan: np.ndarray | None, states: np.ndarray | None, status: str, ok: bool,
                  solve_time_s: float, iterations: int | None, cost: float | None = None,
-                 disturbance_states: np.ndarray | None = None, source: tuple | None = None) -> None:
+                 disturbance_states: np.ndarray | None = None, source: tuple | None = None,
+                 cost_terms: tuple | None = None) -> None:
         self._plan, self._states, self._dstates, self._src = plan, states, disturbance_states, source
-        self.status, self.ok, self.solve_time_s, self.iterations, self.cost = (status, ok, solve_time_s,
-                                                                            iterations, cost)
+        self._cost, self._cost_terms = cost, cost_terms
+        self.status, self.ok, self.solve_time_s, self.iterations = status, ok, solve_time_s, iterations
+
+    @property
+    def cost(self) -> float | None:
+        """J of the plan and its predicted states (formed on first access; ``None`` when not ``ok``)."""
+        if self._cost is None and self.ok:
+            if self._cost_terms is not None:
+                w_stack, r, ref, u_ref, p_terminal = self._cost_terms
+            elif self._src is not None and self._src[0] == "fixed":
+                mpc, z = self._src[1], self._src[3]
+                w_stack, r, ref, u_ref, p_terminal = mpc._w_stack, mpc.R, z[8:12], mpc.u_ref, mpc._fixed["P"]
+            else:
+                return None
+            self._cost = plan_cost(self.plan, self.states, ref, u_ref, w_stack, r, p_terminal)
+        return self._cost
 
     # Sources of the lazily formed quantities:
     #   ("fixed", mpc, w, z): fixed model, states = [T 0 Sd sc] z + S w
@@ -390,6 +302,22 @@ class MpcResult:
         return r
 
 
+def plan_cost(plan: np.ndarray, states: np.ndarray, reference: np.ndarray, u_ref: np.ndarray, w_stack: np.ndarray,
+              r: np.ndarray, p_terminal: np.ndarray | None = None) -> float:
+    """J of Algorithm 1 summed over the plan: ``sum_k (y_k - r_k)' W_k (y_k - r_k) + (u_k - u_r)' R (u_k - u_r)``
+    with ``y_k`` the outputs of ``states[k]``, ``W_k`` = ``diag(w_stack[4k:4k+4])``, plus ``(x_N - C' r_N)' P
+    (x_N - C' r_N)`` when ``p_terminal`` weights the last state; ``reference`` (4,) held or (N, 4)."""
+    n = plan.shape[0]
+    ref = np.broadcast_to(reference, (n, N_OUTPUTS))
+    e = states[:, :N_OUTPUTS] - ref
+    j = float(np.sum(w_stack.reshape(n, N_OUTPUTS) * e * e))
+    if p_terminal is not None:
+        xe = states[-1] - C_OUTPUT.T @ ref[-1]
+        j += float(xe @ p_terminal @ xe)
+    du = plan - u_ref
+    return j + float(np.sum((du @ r) * du))
+
+
 class LinearMPC:
     """Condensed constrained MPC of Algorithm 1; see the module docstring.
 
@@ -436,12 +364,11 @@ class LinearMPC:
         self._f_lo = np.full(n_u, lo)
         self._f_hi = np.full(n_u, hi)
         self._state_rows = self._state_bound_rows()
-        self._out_rows = (np.arange(self.horizon)[:, None] * N_STATES + np.arange(N_OUTPUTS)[None, :]).ravel()
         self._w_stack = np.tile(np.diag(self.W), self.horizon)
         if self.terminal_cost:
             self._w_stack[-N_OUTPUTS:] = 0.0  # the last stage is weighted by P instead
         self._rw_blk = np.kron(np.eye(self.horizon), self.M.T @ self.R @ self.M)
-        self.iter_limit = 1000
+        self._qp = DaqpModels(iter_limit=1000)
         #: fixed model: if the unconstrained minimiser satisfies the rotor bounds it is the QP's optimum and
         #: DAQP is skipped for that cycle (exact; ``False`` calls DAQP every cycle)
         self.unconstrained_shortcut = True
@@ -474,49 +401,24 @@ class LinearMPC:
         return prediction_matrices(model.A, model.B, self.E, model.offset, self.horizon)
 
     def _qp_terms(self, model: DiscreteModel, u_ref: np.ndarray) -> dict[str, np.ndarray]:
-        """Hessian and linear-term matrices in rotor-thrust space for ``model``.
+        """Hessian and linear-term matrices in rotor-thrust space for ``model`` (:func:`.dense_qp_terms`)."""
+        p = self.terminal_weight(model) if self.terminal_cost else None
+        return dense_qp_terms(model.A, model.B @ self.M, self.E, model.offset, self.horizon, self._w_stack,
+                              self._rw_blk, self.M.T @ self.R @ u_ref, p)
 
-        Stage costs act on the outputs only (``Q = C' W C``), so they are formed from the output rows
-        ``Sy = (I_N kron C) Sbar``; the optional terminal weight P acts on the full x_N.
-        """
-        big_n, n, ny = self.horizon, N_STATES, N_OUTPUTS
-        pm = prediction_matrices(model.A, model.B @ self.M, self.E, model.offset, big_n)
-        s = pm.Sbar  # (8N, 4N) in rotor-thrust space
-        nu = s.shape[1]
-        rows = self._out_rows
-        sy, ty, sdy, scy = s[rows], pm.Tbar[rows], pm.Sdbar[rows], pm.sbar[rows]
-        wt = self._w_stack
-        wsy = wt[:, None] * sy  # Qbar Sbar on the output rows
-        h = sy.T @ wsy + self._rw_blk
-        fx = wsy.T @ ty
-        fd = wsy.T @ sdy
-        fc = wsy.T @ scy
-        fr = -wsy.T  # (4N, 4N): Sbar' Kbar' / 2 (Algorithm 1 line 6 and 29)
-        if self.terminal_cost:
-            p = self.terminal_weight(model)
-            sn, tn = s[-n:], pm.Tbar[-n:]
-            psn = p @ sn
-            h += sn.T @ psn
-            fx += psn.T @ tn
-            fd += psn.T @ pm.Sdbar[-n:]
-            fc += psn.T @ pm.sbar[-n:]
-            fr[:, -ny:] -= psn.T @ C_OUTPUT.T
-        h = h + h.T  # H = 2 (Sbar' Qbar Sbar + Rbar) (line 26), symmetrised
-        ur_stack = np.tile(self.M.T @ self.R @ u_ref, big_n)
-        return {
-            "H": h,
-            "Fx": 2.0 * fx,  # line 27
-            "Fr": 2.0 * fr,  # Sbar' Kbar' rbar (line 29)
-            "Fr_held": 2.0 * fr.reshape(nu, big_n, ny).sum(axis=1),
-            "Fd": 2.0 * fd,  # line 28
-            "f0": 2.0 * fc - 2.0 * ur_stack,
-            "S": s, "T": pm.Tbar, "Sd": pm.Sdbar, "sc": pm.sbar,
-        }
+    @property
+    def iter_limit(self) -> int:
+        """DAQP's iteration limit (applied when a solver is set up)."""
+        return self._qp.iter_limit
+
+    @iter_limit.setter
+    def iter_limit(self, value: int) -> None:
+        self._qp.iter_limit = value
 
     def reset(self) -> None:
         """Drop the solvers' warm starts: each one's next solve starts from an empty working set. The solvers
         and their factorisations are kept (the fixed model's Hessian is factored once, not per reset)."""
-        self._cold = set(self._solvers)
+        self._qp.reset()
 
     def _setup_fixed(self) -> None:
         t = self._qp_terms(self.model, self.u_ref)
@@ -544,8 +446,6 @@ class LinearMPC:
         self._wq_diag = np.ascontiguousarray(np.diag(self.W))
         self._rw_small = np.ascontiguousarray(self.M.T @ self.R @ self.M)
         self._nu = N_INPUTS * self.horizon
-        self._solvers: dict[str, daqp.Model] = {}
-        self._cold: set[str] = set()  # solvers whose next solve starts from an empty working set (reset)
         _warm_up_kernels()
 
     # ----- solving ---------------------------------------------------------------------------------
@@ -567,16 +467,22 @@ class LinearMPC:
         return t["Fr"] @ reference.reshape(-1)
 
     def solve(self, x: np.ndarray, reference: np.ndarray, *, disturbance: np.ndarray | None = None,
-              model: DiscreteModel | None = None, u_ref: np.ndarray | None = None) -> MpcResult:
+              mode: SolveMode | str = SolveMode.FIXED, model: DiscreteModel | None = None,
+              u_ref: np.ndarray | None = None) -> MpcResult:
         """Solve the QP from state ``x (8,)`` for ``reference`` ((4,) held, or (N, 4): r_1..r_N).
 
         ``disturbance (4,)``: Algorithm 2's ``Dd d`` per prediction step on [z_dot, p, q, r] (already
-        scaled by Dvalue). ``model``: a re-linearised model (else the fixed one); ``u_ref``: input
-        reference (default hover thrust m g, zero torques). Never raises on solver trouble: ``ok`` is
-        False and ``status`` says why.
+        scaled by Dvalue). ``mode``: ``"fixed"`` (the model the MPC was built with, its QP factored once) or
+        ``"relinearised"`` (the QP of ``model``, rebuilt every call; ``model`` required). ``u_ref``: input
+        reference (default hover thrust m g, zero torques; another one only when re-linearised). A mode that
+        does not match ``model``/``u_ref`` is a :class:`ConfigError`. Never raises on solver trouble: ``ok``
+        is False and ``status`` says why.
         """
         t0 = time.perf_counter()
-        if (model is None and u_ref is None and self._fast and type(x) is np.ndarray and x.shape == (N_STATES,)
+        if mode is not SolveMode.FIXED or model is not None or u_ref is not None:
+            mode = self._check_mode(mode, model, u_ref)
+        if (mode is SolveMode.FIXED and u_ref is None and self._fast and type(x) is np.ndarray
+                and x.shape == (N_STATES,)
                 and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)
                 and (disturbance is None or (type(disturbance) is np.ndarray and disturbance.shape == (4,)))):
             return self._solve_fast(x, reference, disturbance, t0)
@@ -588,14 +494,13 @@ class LinearMPC:
         dist = np.zeros(len(DISTURBANCE_STATES)) if disturbance is None else np.asarray(disturbance, float)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(dist))):
             return self._failed("non-finite input", t0)
-        relin = model is not None or (u_ref is not None and not np.array_equal(u_ref, self.u_ref))
+        relin = mode is SolveMode.RELINEARISED
+        u_r = self.u_ref if u_ref is None else np.asarray(u_ref, float)
         if (relin and held and not self.terminal_cost and self._state_rows[0].size == 0 and x.shape == (N_STATES,)
                 and dist.shape == (len(DISTURBANCE_STATES),)):
-            return self._solve_relin_fast(self.model if model is None else model,
-                                          self.u_ref if u_ref is None else np.asarray(u_ref, float), x, ref, dist, t0)
+            return self._solve_relin_fast(model, u_r, x, ref, dist, t0)
         if relin:
-            t = self._qp_terms(self.model if model is None else model,
-                               self.u_ref if u_ref is None else np.asarray(u_ref, float))
+            t = self._qp_terms(model, u_r)
             f = t["Fx"] @ x + self._reference_term(t, ref, held) + t["Fd"] @ dist + t["f0"]
         else:
             t = self._fixed
@@ -620,43 +525,38 @@ class LinearMPC:
                          lambda m: m.setup(t["H"], f, a, bu, bl, sense), lambda m: m.update(**changed), t0, sense)
         if isinstance(out, MpcResult):
             return out
-        w, fval, flag, info = out
+        w, _, flag, info = out
         plan = (w.reshape(self.horizon, N_INPUTS)) @ self.M.T
         dstates = t["Sd"] @ dist
         states = (t["T"] @ x + t["S"] @ w + dstates + t["sc"]).reshape(self.horizon, N_STATES)
-        return MpcResult(plan=plan, states=states, status=_DAQP_STATUS.get(flag, str(flag)), ok=True,
+        return MpcResult(plan=plan, states=states, status=qp_status(flag), ok=True,
                          solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
-                         cost=float(fval), disturbance_states=dstates.reshape(self.horizon, N_STATES))
+                         disturbance_states=dstates.reshape(self.horizon, N_STATES),
+                         cost_terms=(self._w_stack, self.R, ref, u_r, t["P"]))
+
+    def _check_mode(self, mode: SolveMode | str, model: DiscreteModel | None, u_ref: np.ndarray | None
+                    ) -> SolveMode:
+        """``mode`` as a :class:`SolveMode`, or a ConfigError when it does not match ``model`` / ``u_ref``."""
+        try:
+            mode = SolveMode(mode)
+        except ValueError:
+            raise ConfigError(f"LinearMPC.solve: mode must be 'fixed' or 'relinearised', got {mode!r}") from None
+        if mode is SolveMode.RELINEARISED:
+            if model is None:
+                raise ConfigError("LinearMPC.solve: mode='relinearised' needs model= (the re-linearised model)")
+        elif model is not None:
+            raise ConfigError("LinearMPC.solve: model= is only used with mode='relinearised' (the fixed mode solves "
+                              "the model the MPC was built with)")
+        elif u_ref is not None and not np.array_equal(u_ref, self.u_ref):
+            raise ConfigError("LinearMPC.solve: a u_ref other than the fixed QP's needs mode='relinearised'")
+        return mode
 
     def _daqp(self, key: str, setup, update, t0: float, sense0: np.ndarray):
-        """Solve with the persistent DAQP model ``key``: ``setup(model)`` on first use (then warm-started by
-        ``update(model)`` every later cycle; after :meth:`reset` its working set is emptied once by the
-        constraint types ``sense0`` it was set up with). Returns ``(x, fval, flag, info)``, or a failed
-        MpcResult; a model that failed is dropped so that the next cycle starts cold."""
-        solver = self._solvers.get(key)
-        try:
-            if solver is None:
-                solver = daqp.Model()
-                flag, _ = setup(solver)
-                if flag < 0:
-                    return self._failed(f"solver setup failed ({flag})", t0)
-                solver.settings = {"iter_limit": self.iter_limit}
-                self._solvers[key] = solver
-            else:
-                update(solver)
-                if key in self._cold:
-                    solver.update(sense=sense0)
-                    self._cold.discard(key)
-            x, fval, flag, info = solver.solve()
-        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
-            self._solvers.pop(key, None)
-            return self._failed(f"solver exception: {exc}", t0)
-        x = np.asarray(x)
-        if flag not in _DAQP_OK or not math.isfinite(x.dot(x)):
-            self._solvers.pop(key, None)
-            return self._failed(f"solver status {_DAQP_STATUS.get(flag, flag)}", t0,
-                                iterations=int(info.get("iterations", 0)))
-        return x, fval, flag, info
+        """:meth:`.DaqpModels.solve` with model ``key``: ``(x, fval, flag, info)``, or a failed MpcResult."""
+        out = self._qp.solve(key, setup, update, sense0)
+        if type(out) is QpFailure:
+            return self._failed(out.why, t0, iterations=out.iterations)
+        return out
 
     def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
         """Fixed model, held reference, rotor bounds only: one product for f, then DAQP's update/solve."""
@@ -668,7 +568,7 @@ class LinearMPC:
         if (_nb_shortcut(self._k_stack, x, ref, self._zero_d if dist is None else dist, self._lo_scalar,
                          self._hi_scalar, z, w) and self.unconstrained_shortcut):
             self.counts["shortcut"] += 1
-            return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
+            return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                              ("fixed", self, w, z))
         return self._solve_fixed_daqp(z, t0)
 
@@ -683,9 +583,9 @@ class LinearMPC:
                          lambda m: m.update(f=f), t0, self._sense0)
         if isinstance(out, MpcResult):
             return out
-        w, fval, flag, info = out
-        return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
-                         info["iterations"], fval, None, ("fixed", self, w, z))
+        w, _, flag, info = out
+        return MpcResult(None, None, QpStatus.OPTIMAL if flag == 1 else QpStatus.SOFT_OPTIMAL, True,
+                         time.perf_counter() - t0, info["iterations"], None, None, ("fixed", self, w, z))
 
     def fixed_step_terms(self, k: int) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
         """``(K, lo, hi, P_z, P_w)``: the constant inputs of ``_nb_fixed_step`` (delay propagation, the
@@ -700,7 +600,8 @@ class LinearMPC:
         if flag == 0 or not self.unconstrained_shortcut:
             return self._solve_fixed_daqp(z, t0)
         self.counts["shortcut"] += 1
-        return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None, ("fixed", self, w, z))
+        return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
+                         ("fixed", self, w, z))
 
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:
@@ -715,6 +616,7 @@ class LinearMPC:
         _nb_condense(a, bw, offset, dvec, x, ref, self._wq_diag, self._rw_small, self._mrm.dot(u_ref),
                      self.horizon, h, f)
         src_tail = (a, bw, offset, dvec, x)
+        cost_terms = (self._w_stack, self.R, ref, u_ref, None)  # no terminal weight on this path
         # H = L L' (LAPACK). Unconstrained minimiser first; if it violates a bound, DAQP solves the QP in
         # v = L' w, where the Hessian is the identity (set up once, never refactored) and the rotor bounds
         # become the general constraints lo <= L^-T v <= hi: only A and f change per cycle, which saves
@@ -728,8 +630,8 @@ class LinearMPC:
                 w = -w
                 if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                     self.counts["shortcut"] += 1
-                    return MpcResult(None, None, "optimal", True, time.perf_counter() - t0, 0, None, None,
-                                     ("rollout", self, w, *src_tail))
+                    return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
+                                     ("rollout", self, w, *src_tail), cost_terms)
         if not math.isfinite(f.dot(f)):
             return self._failed("non-finite input", t0)
         linv, info = dtrtri(c, lower=1)
@@ -742,10 +644,11 @@ class LinearMPC:
                          lambda m: m.update(A=a_v, f=f_v), t0, self._sense0)
         if isinstance(out, MpcResult):
             return out
-        v, fval, flag, info = out
+        v, _, flag, info = out
         w = a_v.dot(v)
-        return MpcResult(None, None, "optimal" if flag == 1 else "soft-optimal", True, time.perf_counter() - t0,
-                         info["iterations"], fval, None, ("rollout", self, w, *src_tail))
+        return MpcResult(None, None, QpStatus.OPTIMAL if flag == 1 else QpStatus.SOFT_OPTIMAL, True,
+                         time.perf_counter() - t0, info["iterations"], None, None, ("rollout", self, w, *src_tail),
+                         cost_terms)
 
     def _input_rate_blocks(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(P_z (7 x 17), P_w (7 x 4N)): ``[u_0; rates_{k+1}] = P_z z + P_w w`` (no disturbance term)."""
@@ -790,32 +693,6 @@ class LinearMPC:
         k_w = -np.linalg.solve(h, self._g_stack)
         k_u = self._mb @ k_w
         return k_u[:N_INPUTS], k_u
-
-
-def daqp_build(path: str | None = None) -> str:
-    """``"x86-64-v3"`` when the DAQP extension was compiled with ``-march=x86-64-v3`` (``make`` rebuilds it so
-    when the CPU has it; the flags are recorded in the binary by ``-frecord-gcc-switches``, see
-    tools/build-daqp-for-host), else ``"generic"`` (PyPI's wheel); ``"unknown"`` if unreadable."""
-    if path is None:
-        path = daqp.__file__
-    try:
-        with open(path, "rb") as fh:
-            return "x86-64-v3" if b"-march=x86-64-v3" in fh.read() else "generic"
-    except OSError:
-        return "unknown"
-
-
-@functools.cache
-def qp_solver_build() -> str:
-    """``"daqp VERSION BUILD"``: the solver binary behind every MPC result (its build changes the last bits).
-    Cached: it reads the extension's file, and a process cannot swap the extension it has loaded."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        ver = version("daqp")
-    except PackageNotFoundError:
-        ver = "?"
-    return f"daqp {ver} {daqp_build()}"
 
 
 def limit_blas_threads(n_threads: int = 1) -> int:

@@ -1,0 +1,128 @@
+"""The QP solver's lifecycle: DAQP (dense dual active set) models set up once, warm-updated, their status.
+
+Each :class:`DaqpModels` key holds one persistent ``daqp.Model``: ``setup`` (which factors the Hessian) runs on
+the key's first solve only; every later solve ``update``s the changed data (``f``, bounds, ``A``) and
+warm-starts from the previous active set. :meth:`DaqpModels.reset` empties each model's working set once
+without refactoring. A model whose solve failed is dropped, so the next cycle starts cold.
+
+``daqp_build`` / ``qp_solver_build`` probe which DAQP binary runs (it changes the last bits of every result).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from enum import StrEnum
+
+import daqp
+import numpy as np
+
+
+class QpStatus(StrEnum):
+    """DAQP's exit flag as a status; a ``str`` enum, so it compares equal to the old status strings."""
+
+    OPTIMAL = "optimal"  # flag 1
+    SOFT_OPTIMAL = "soft-optimal"  # flag 2: optimal with soft constraints violated
+    INFEASIBLE = "infeasible"
+    CYCLING = "cycling"
+    UNBOUNDED = "unbounded"
+    ITERATION_LIMIT = "iteration-limit"
+    NONCONVEX = "nonconvex"
+    OVERDETERMINED_INITIAL_SET = "overdetermined-initial-set"
+    TIME_LIMIT = "time-limit"
+
+    @property
+    def ok(self) -> bool:
+        """True for the flags accepted as a solution (1 optimal, 2 optimal with soft constraints violated)."""
+        return self in (QpStatus.OPTIMAL, QpStatus.SOFT_OPTIMAL)
+
+
+_FLAG_STATUS = {1: QpStatus.OPTIMAL, 2: QpStatus.SOFT_OPTIMAL, -1: QpStatus.INFEASIBLE, -2: QpStatus.CYCLING,
+                -3: QpStatus.UNBOUNDED, -4: QpStatus.ITERATION_LIMIT, -5: QpStatus.NONCONVEX,
+                -6: QpStatus.OVERDETERMINED_INITIAL_SET, -7: QpStatus.TIME_LIMIT}
+_OK_FLAGS = (1, 2)
+
+
+def qp_status(flag: int) -> QpStatus | str:
+    """The :class:`QpStatus` of DAQP exit flag ``flag`` (an unknown flag: its number as text)."""
+    return _FLAG_STATUS.get(flag, str(flag))
+
+
+class QpFailure:
+    """A failed solve: why (one line) and DAQP's iteration count when it got that far."""
+
+    __slots__ = ("why", "iterations")
+
+    def __init__(self, why: str, iterations: int | None = None) -> None:
+        self.why, self.iterations = why, iterations
+
+
+class DaqpModels:
+    """Persistent DAQP models by key (one per QP structure); see the module docstring."""
+
+    def __init__(self, iter_limit: int = 1000) -> None:
+        self.iter_limit = iter_limit
+        self._models: dict[str, daqp.Model] = {}
+        self._cold: set[str] = set()  # models whose next solve starts from an empty working set (reset)
+
+    def reset(self) -> None:
+        """Drop the warm starts: each model's next solve starts from an empty working set. The models and their
+        factorisations are kept."""
+        self._cold = set(self._models)
+
+    def solve(self, key: str, setup: Callable[[daqp.Model], tuple], update: Callable[[daqp.Model], object],
+              sense0: np.ndarray) -> tuple[np.ndarray, float, int, dict] | QpFailure:
+        """Solve with model ``key``: ``setup(model)`` on first use, ``update(model)`` on every later solve (after
+        :meth:`reset` its working set is emptied once by the constraint types ``sense0`` it was set up with).
+        Returns ``(x, fval, flag, info)`` (``fval`` DAQP's objective ``x'Hx/2 + f'x``), or a :class:`QpFailure`;
+        a model that failed is dropped so that the next solve starts cold. Never raises on solver trouble."""
+        solver = self._models.get(key)
+        try:
+            if solver is None:
+                solver = daqp.Model()
+                flag, _ = setup(solver)
+                if flag < 0:
+                    return QpFailure(f"solver setup failed ({flag})")
+                solver.settings = {"iter_limit": self.iter_limit}
+                self._models[key] = solver
+            else:
+                update(solver)
+                if key in self._cold:
+                    solver.update(sense=sense0)
+                    self._cold.discard(key)
+            x, fval, flag, info = solver.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
+            self._models.pop(key, None)
+            return QpFailure(f"solver exception: {exc}")
+        x = np.asarray(x)
+        if flag not in _OK_FLAGS or not math.isfinite(x.dot(x)):
+            self._models.pop(key, None)
+            return QpFailure(f"solver status {_FLAG_STATUS.get(flag, flag)}", int(info.get("iterations", 0)))
+        return x, fval, flag, info
+
+
+def daqp_build(path: str | None = None) -> str:
+    """``"x86-64-v3"`` when the DAQP extension was compiled with ``-march=x86-64-v3`` (``make`` rebuilds it so
+    when the CPU has it; the flags are recorded in the binary by ``-frecord-gcc-switches``, see
+    tools/build-daqp-for-host), else ``"generic"`` (PyPI's wheel); ``"unknown"`` if unreadable."""
+    if path is None:
+        path = daqp.__file__
+    try:
+        with open(path, "rb") as fh:
+            return "x86-64-v3" if b"-march=x86-64-v3" in fh.read() else "generic"
+    except OSError:
+        return "unknown"
+
+
+@functools.cache
+def qp_solver_build() -> str:
+    """``"daqp VERSION BUILD"``: the solver binary behind every MPC result (its build changes the last bits).
+    Cached: it reads the extension's file, and a process cannot swap the extension it has loaded."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("daqp")
+    except PackageNotFoundError:
+        ver = "?"
+    return f"daqp {ver} {daqp_build()}"
