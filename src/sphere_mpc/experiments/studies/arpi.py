@@ -1,0 +1,169 @@
+"""Fig. 18: ARPI (our definition: step amplitude / IAE) over seeded steps; claims: ordering and magnitude."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ...params import Params
+from ..report import Figure, Section, Table, figure_png
+from ..runner import Trial
+from .common import (
+    SEED_ARPI,
+    TUNED_LABEL,
+    Context,
+    Study,
+    _color,
+    _fmt,
+    _nan,
+    _plt,
+    claim_adder,
+    make_trial,
+    mean_sd,
+    num,
+)
+from .paper_values import PAPER_ARPI
+
+#: the magnitude claim holds when each of our means is within this fraction of the paper's value
+ARPI_MAGNITUDE_TOLERANCE = 0.25
+
+ARPI_DEFINITION = (
+    "ARPI = step amplitude / IAE, where IAE is the integral of |angle - reference| over the "
+    "trial (deg s) and the amplitude is in deg: units 1/s, larger is better (a faster, more "
+    "precise response integrates less error). The paper gives no formula for ARPI; this "
+    "definition is ours."
+)
+
+
+class ArpiStudy(Study):
+    name = "arpi"
+    title = "ARPI distribution (paper Fig. 18)"
+
+    def __init__(self, ctx: Context, params: Params) -> None:
+        super().__init__(ctx)
+        self.params = params
+        self.specs = ctx.comparison(params)
+
+    def amplitude_deg(self, i: int) -> float:
+        """Seeded step amplitude of ARPI trial i, 10-30 deg (a fixed function of the seed)."""
+        rng = np.random.default_rng(np.random.SeedSequence([SEED_ARPI + i, 0xA2B1]))
+        return round(float(rng.uniform(10.0, 30.0)), 6)
+
+    def trials(self) -> list[Trial]:
+        c = self.ctx.cfg
+        out = []
+        for s in self.specs:
+            for i in range(c.arpi_trials):
+                sc = {
+                    "kind": "step",
+                    "axis": "roll",
+                    "angle_deg": self.amplitude_deg(i),
+                    "duration_s": c.step_s,
+                }
+                out.append(make_trial(self.name, f"arpi{i}", self.params, s, sc, SEED_ARPI + i))
+        return out
+
+    def summary(self, results: list[dict[str, Any]]) -> Section:
+        n = self.ctx.cfg.arpi_trials
+        vals: dict[str, list[float]] = {}
+        for j, s in enumerate(self.specs):
+            vals[s.label] = [num(r, "arpi") for r in results[j * n : (j + 1) * n]]
+        rows = []
+        for s in self.specs:
+            a = np.array([v for v in vals[s.label] if math.isfinite(v)])
+            m, sd, k = mean_sd(vals[s.label])
+            rows.append(
+                {
+                    "controller": s.label,
+                    "mean": m,
+                    "SD": sd,
+                    "median": float(np.median(a)) if a.size else _nan(),
+                    "min": float(a.min()) if a.size else _nan(),
+                    "max": float(a.max()) if a.size else _nan(),
+                    "n": k,
+                    "paper (real flight, approx.)": PAPER_ARPI.get(s.label, _nan()),
+                }
+            )
+        self.numbers = {r["controller"]: r for r in rows}
+        suffix = "" if self.params is self.ctx.main else f"_{self.params.name}"
+        sec = Section(
+            f"{self.title} [{self.params.name}]",
+            [
+                ARPI_DEFINITION,
+                f"{n} seeded step trials per controller, amplitudes drawn from 10-30° by the seed (the "
+                "same for every "
+                "controller). Because the paper does not define ARPI, its values (about 13 and 9) and "
+                "ours are not "
+                "on a known common scale; only the ordering is comparable.",
+            ],
+        )
+        sec.tables.append(
+            Table(
+                f"fig18_arpi{suffix}",
+                f"ARPI [1/s], {self.params.name}",
+                list(rows[0]) if rows else ["controller"],
+                rows,
+                "",
+                {"mean": ".2f", "SD": ".2f", "median": ".2f", "min": ".2f", "max": ".2f"},
+            )
+        )
+        if self.params is self.ctx.main and rows:
+            plt = _plt()
+            fig, ax = plt.subplots(figsize=(6.5, 4))
+            data = [[v for v in vals[s.label] if math.isfinite(v)] for s in self.specs]
+            ax.boxplot(data, tick_labels=[s.label for s in self.specs], showmeans=True)
+            rng = np.random.default_rng(0)  # horizontal jitter of the dots only
+            for j, d in enumerate(data):
+                ax.scatter(
+                    j + 1 + rng.uniform(-0.12, 0.12, len(d)),
+                    d,
+                    s=10,
+                    alpha=0.6,
+                    color=_color(self.specs[j].label),
+                )
+            ax.set_ylabel("ARPI = amplitude / IAE (1/s)")
+            ax.set_title(f"ARPI over {n} trials per controller ({self.params.name})")
+            ax.grid(axis="y", alpha=0.3)
+            sec.figures.append(
+                Figure(
+                    "fig18_arpi",
+                    "ARPI distribution",
+                    figure_png(fig),
+                    "Definition ours (the paper gives none): amplitude / IAE.",
+                )
+            )
+        return sec
+
+    def claims(self, set_name: str) -> list[dict[str, Any]]:
+        rows: list[dict[str, Any]] = []
+        add = claim_adder(rows)
+        nm = self.numbers
+        m = nm.get("MPC-PID", {}).get("mean", _nan())
+        for lab in ("PID", TUNED_LABEL):
+            if lab in nm:
+                p = nm[lab]["mean"]
+                add(
+                    f"MPC-PID has a higher ARPI than {lab}",
+                    "V.E, Fig. 18",
+                    f"about {PAPER_ARPI['MPC-PID']:g} vs about {PAPER_ARPI['PID']:g}",
+                    set_name,
+                    f"mean {_fmt(m)} vs {_fmt(p)} 1/s",
+                    (m > p) if all(map(math.isfinite, (m, p))) else None,
+                )
+        p = nm.get("PID", {}).get("mean", _nan())
+        ok = None
+        if all(map(math.isfinite, (m, p))):
+            tol = ARPI_MAGNITUDE_TOLERANCE
+            ok = abs(m / PAPER_ARPI["MPC-PID"] - 1) <= tol and abs(p / PAPER_ARPI["PID"] - 1) <= tol
+        add(
+            f"ARPI about {PAPER_ARPI['MPC-PID']:g} (MPC-PID) and about {PAPER_ARPI['PID']:g} (PID)",
+            "V.E, Fig. 18",
+            f"{PAPER_ARPI['MPC-PID']:g} vs {PAPER_ARPI['PID']:g} (no definition given)",
+            set_name,
+            f"{_fmt(m)} vs {_fmt(p)} 1/s with our definition (within ±{ARPI_MAGNITUDE_TOLERANCE * 100:g} % counts "
+            "as holds)",
+            ok,
+        )
+        return rows

@@ -1,0 +1,28 @@
+"""The paper's own numbers: real-flight Table IV, the Fig. 18 ARPI values and the figure values the claims quote.
+
+Shown only in columns and claim texts labelled as the paper's; nothing here is computed.
+"""
+
+from __future__ import annotations
+
+#: Table IV, angle RMSE [deg] mean and SD over 20 real-flight tracking experiments: (MPC-PID, PID)
+PAPER_TABLE4: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "baseline": ((1.01, 0.58), (2.75, 1.02)),
+    "+50% drag": ((2.61, 1.24), (3.94, 1.69)),
+    "+100% drag": ((4.87, 3.56), (6.11, 2.32)),
+    "-30% mass": ((0.81, 0.61), (1.76, 1.10)),
+    "+30% mass": ((1.49, 0.64), (3.57, 1.12)),
+    "10 ms latency": ((2.15, 0.26), (3.09, 0.11)),
+    "30 ms latency": ((2.89, 0.16), (3.98, 0.89)),
+    "50 ms latency": ((3.09, 0.69), (4.87, 1.66)),
+}
+#: Fig. 18 text: "consistently averaging approximately 13" (MPC-PID), "around 9" (PID); no definition given
+PAPER_ARPI = {"MPC-PID": 13.0, "PID": 9.0}
+
+#: Fig. 9 text: MPC-PID's overshoot "within 1 degree" for every delay of 0-5 steps
+PAPER_FIG9_OVERSHOOT_BOUND_DEG = 1.0
+
+
+def paper_table4_rows_mpc_pid_lower() -> int:
+    """Rows of the paper's Table IV in which MPC-PID's mean RMSE is below its PID's (all of them)."""
+    return sum(1 for (mpc_pid, _), (pid, _) in PAPER_TABLE4.values() if mpc_pid < pid)
