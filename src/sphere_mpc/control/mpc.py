@@ -532,7 +532,7 @@ class LinearMPC:
         return MpcResult(plan=plan, states=states, status=qp_status(flag), ok=True,
                          solve_time_s=time.perf_counter() - t0, iterations=int(info["iterations"]),
                          disturbance_states=dstates.reshape(self.horizon, N_STATES),
-                         cost_terms=(self._w_stack, self.R, ref, u_r, t["P"]))
+                         cost_terms=(self._w_stack, self.R, ref.copy(), u_r.copy(), t["P"]))
 
     def _check_mode(self, mode: SolveMode | str, model: DiscreteModel | None, u_ref: np.ndarray | None
                     ) -> SolveMode:
@@ -616,7 +616,7 @@ class LinearMPC:
         _nb_condense(a, bw, offset, dvec, x, ref, self._wq_diag, self._rw_small, self._mrm.dot(u_ref),
                      self.horizon, h, f)
         src_tail = (a, bw, offset, dvec, x)
-        cost_terms = (self._w_stack, self.R, ref, u_ref, None)  # no terminal weight on this path
+        cost_terms = (self._w_stack, self.R, ref.copy(), u_ref.copy(), None)  # copies: J is formed later
         # H = L L' (LAPACK). Unconstrained minimiser first; if it violates a bound, DAQP solves the QP in
         # v = L' w, where the Hessian is the identity (set up once, never refactored) and the rotor bounds
         # become the general constraints lo <= L^-T v <= hi: only A and f change per cycle, which saves

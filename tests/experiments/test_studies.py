@@ -1,0 +1,64 @@
+"""The studies package: claims assembled per parameter set in a fixed study order; variant specs flagged by
+fields (not by their labels); the paper's numbers the claims quote."""
+
+from __future__ import annotations
+
+from sphere_mpc.experiments.studies import (
+    PAPER_TABLE4,
+    TABLE4_ROWS,
+    Context,
+    DelayStudy,
+    DisturbanceStudy,
+    StepStudy,
+    Study,
+    StudyConfig,
+    VoltageStudy,
+    claims_rows,
+)
+from sphere_mpc.experiments.studies.paper_values import paper_table4_rows_mpc_pid_lower
+from sphere_mpc.params import Params
+
+
+class _Stub(Study):
+    def __init__(self, ctx: Context, tag: str) -> None:
+        super().__init__(ctx)
+        self.tag = tag
+
+    def claims(self, set_name: str) -> list[dict]:
+        return [{"claim": f"{self.tag} {i}", "params": set_name} for i in range(2)]
+
+
+def test_claims_rows_take_sets_in_order_and_studies_in_the_claims_order():
+    ctx = Context(StudyConfig(quick=True), [Params()], {"pid", "mpc-pid"})
+    # dicts in another order than the claims table's: table4, step, disturbance, delay, arpi, voltage
+    per_set = {
+        "a": {n: _Stub(ctx, n) for n in ("voltage", "arpi", "step", "table4", "delay", "disturbance")},
+        "b": {n: _Stub(ctx, n) for n in ("step", "table4")},
+    }
+    got = [(r["params"], r["claim"]) for r in claims_rows(per_set)]
+    want = [("a", f"{n} {i}") for n in ("table4", "step", "disturbance", "delay", "arpi", "voltage")
+            for i in range(2)]
+    want += [("b", f"{n} {i}") for n in ("table4", "step") for i in range(2)]
+    assert got == want
+
+
+def test_variant_specs_say_by_field_what_they_switch_off():
+    """A spec flagged ``ablation`` switches a mechanism of its ``base`` controller off, and only those do."""
+    params = Params()
+    ctx = Context(StudyConfig(quick=True), [params], {"pid", "mpc-pid"})
+    specs = [s for cls in (StepStudy, DisturbanceStudy, VoltageStudy) for s in cls(ctx, params).specs]
+    specs += DelayStudy(ctx, params).fig8_specs
+    assert len(specs) > 8
+    bases = {"PID", "MPC-PID"}
+    for s in specs:
+        switched_off = any(v is False for v in s.switches.values())
+        assert s.ablation == switched_off, s.label
+        assert s.color_label in bases | {"PID (tuned)", "MPC-PID, Tm look-ahead 1 step"}, s.label
+        if s.base is not None:
+            assert s.base in bases and s.kind == {"PID": "pid", "MPC-PID": "mpc-pid"}[s.base], s.label
+
+
+def test_paper_table4_has_mpc_pid_lower_in_every_row():
+    """The paper's Table IV: MPC-PID's mean RMSE below its PID's in all eight conditions (the bold values)."""
+    assert set(PAPER_TABLE4) == set(TABLE4_ROWS) and len(TABLE4_ROWS) == 8
+    assert paper_table4_rows_mpc_pid_lower() == 8
