@@ -71,6 +71,11 @@ class SolveMode(StrEnum):
     RELINEARISED = "relinearised"
 
 
+# module constants: an enum member looked up on its class costs ~0.1 us, and solve() is on the 2 us fast path
+_FIXED = SolveMode.FIXED
+_OPTIMAL, _SOFT_OPTIMAL = QpStatus.OPTIMAL, QpStatus.SOFT_OPTIMAL
+_MODES = {m.value: m for m in SolveMode}  # a str-valued member hashes as its value: either spelling finds it
+
 _ANGLE_STATES = (1, 2)
 _RATE_STATES = (5, 6, 7)
 
@@ -479,9 +484,9 @@ class LinearMPC:
         is False and ``status`` says why.
         """
         t0 = time.perf_counter()
-        if mode is not SolveMode.FIXED or model is not None or u_ref is not None:
+        if mode is not _FIXED or model is not None or u_ref is not None:
             mode = self._check_mode(mode, model, u_ref)
-        if (mode is SolveMode.FIXED and u_ref is None and self._fast and type(x) is np.ndarray
+        if (mode is _FIXED and u_ref is None and self._fast and type(x) is np.ndarray
                 and x.shape == (N_STATES,)
                 and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)
                 and (disturbance is None or (type(disturbance) is np.ndarray and disturbance.shape == (4,)))):
@@ -537,10 +542,9 @@ class LinearMPC:
     def _check_mode(self, mode: SolveMode | str, model: DiscreteModel | None, u_ref: np.ndarray | None
                     ) -> SolveMode:
         """``mode`` as a :class:`SolveMode`, or a ConfigError when it does not match ``model`` / ``u_ref``."""
-        try:
-            mode = SolveMode(mode)
-        except ValueError:
-            raise ConfigError(f"LinearMPC.solve: mode must be 'fixed' or 'relinearised', got {mode!r}") from None
+        mode_in, mode = mode, _MODES.get(mode) if isinstance(mode, str) else None
+        if mode is None:
+            raise ConfigError(f"LinearMPC.solve: mode must be 'fixed' or 'relinearised', got {mode_in!r}")
         if mode is SolveMode.RELINEARISED:
             if model is None:
                 raise ConfigError("LinearMPC.solve: mode='relinearised' needs model= (the re-linearised model)")
@@ -568,7 +572,7 @@ class LinearMPC:
         if (_nb_shortcut(self._k_stack, x, ref, self._zero_d if dist is None else dist, self._lo_scalar,
                          self._hi_scalar, z, w) and self.unconstrained_shortcut):
             self.counts["shortcut"] += 1
-            return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
+            return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                              ("fixed", self, w, z))
         return self._solve_fixed_daqp(z, t0)
 
@@ -584,7 +588,7 @@ class LinearMPC:
         if isinstance(out, MpcResult):
             return out
         w, _, flag, info = out
-        return MpcResult(None, None, QpStatus.OPTIMAL if flag == 1 else QpStatus.SOFT_OPTIMAL, True,
+        return MpcResult(None, None, _OPTIMAL if flag == 1 else _SOFT_OPTIMAL, True,
                          time.perf_counter() - t0, info["iterations"], None, None, ("fixed", self, w, z))
 
     def fixed_step_terms(self, k: int) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
@@ -600,7 +604,7 @@ class LinearMPC:
         if flag == 0 or not self.unconstrained_shortcut:
             return self._solve_fixed_daqp(z, t0)
         self.counts["shortcut"] += 1
-        return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
+        return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                          ("fixed", self, w, z))
 
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
@@ -630,7 +634,7 @@ class LinearMPC:
                 w = -w
                 if w.min() >= self._lo_scalar and w.max() <= self._hi_scalar:
                     self.counts["shortcut"] += 1
-                    return MpcResult(None, None, QpStatus.OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
+                    return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                                      ("rollout", self, w, *src_tail), cost_terms)
         if not math.isfinite(f.dot(f)):
             return self._failed("non-finite input", t0)
@@ -646,7 +650,7 @@ class LinearMPC:
             return out
         v, _, flag, info = out
         w = a_v.dot(v)
-        return MpcResult(None, None, QpStatus.OPTIMAL if flag == 1 else QpStatus.SOFT_OPTIMAL, True,
+        return MpcResult(None, None, _OPTIMAL if flag == 1 else _SOFT_OPTIMAL, True,
                          time.perf_counter() - t0, info["iterations"], None, None, ("rollout", self, w, *src_tail),
                          cost_terms)
 
