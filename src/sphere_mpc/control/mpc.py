@@ -484,8 +484,10 @@ class LinearMPC:
         is False and ``status`` says why.
         """
         t0 = time.perf_counter()
-        if mode is not _FIXED or model is not None or u_ref is not None:
+        if model is not None or u_ref is not None or (mode is not _FIXED and mode != "fixed"):
             mode = self._check_mode(mode, model, u_ref)
+        else:
+            mode = _FIXED
         if (mode is _FIXED and u_ref is None and self._fast and type(x) is np.ndarray
                 and x.shape == (N_STATES,)
                 and type(reference) is np.ndarray and reference.shape == (N_OUTPUTS,)
