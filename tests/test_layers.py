@@ -26,7 +26,7 @@ PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "src" / "sphere_mpc"
 #: subpackage -> layer; a top-level module that is not a command is base (0)
 LAYERS = {"model": 1, "control": 2, "sim": 3, "link": 4, "experiments": 5, "commands": 6}
 LAYER_NAMES = {0: "base", **{v: k for k, v in LAYERS.items()}}
-COMMANDS = {"cli", "bench", "__main__"}  # top-level modules (or packages) at the commands layer
+COMMANDS = {"cli", "benchmark", "__main__"}  # top-level modules (or packages) at the commands layer
 
 #: cycles tolerated for now (none: any cycle fails)
 KNOWN_CYCLES: set[frozenset[str]] = set()
