@@ -15,8 +15,9 @@ import math
 from collections.abc import Callable
 from enum import StrEnum
 
-import daqp
 import numpy as np
+
+from ..solver_build import daqp  # refuses a DAQP build this CPU cannot run (SIGILL)
 
 
 class QpStatus(StrEnum):
