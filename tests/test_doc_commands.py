@@ -81,3 +81,21 @@ def test_the_documented_command_starts_a_dask_worker_with_the_deterministic_env(
         finally:
             worker.terminate()
             worker.wait(timeout=30)
+
+
+def test_the_public_api_example_runs_as_written(tmp_path):
+    """docs/api.md's example, pasted into a fresh interpreter: it must run and print what it says."""
+    code = documented_block(DOCS / "api.md", "api-example")
+    script = tmp_path / "example.py"
+    script.write_text(code)
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = out.stdout
+    assert "MPC-PID: overshoot" in text and "completed" in text
+    agree = float(re.search(r"backends agree to (\S+) rad", text).group(1))
+    assert agree < 1e-5  # the two rigid bodies (tests/sim/test_backends.py derives the bound)
+    z = float(re.search(r"altitude (\S+) m", text).group(1))
+    assert abs(z - 1.0) < 1e-6  # a quarter of the weight per rotor hovers
+    assert "optimal" in text and "mpc-pid" in text

@@ -3,6 +3,7 @@
 The public pieces are exported here; the submodules hold the compiled kernels the simulator calls directly.
 """
 
+from . import state
 from .linear import (
     C_OUTPUT,
     N_INPUTS,
@@ -35,10 +36,13 @@ from .plant import (
     X_VEL,
     X_VRC,
     Plant,
+    actuation,
     euler_from_state,
     initial_state,
     quat_from_euler,
+    rigid_body,
     rotation_matrix,
+    rotor_positions_m,
 )
 
 __all__ = [
@@ -48,7 +52,8 @@ __all__ = [
     # rotor mixer (eq. 4, 7): model/mixer.py
     "inverse_mixer_matrix", "mixer_matrix", "rotor_thrusts_from_wrench", "wrench_constraint",
     "wrench_from_rotor_speeds",
-    # truth model (19-state plant) and its state layout: model/plant.py
-    "N_STATE", "X_POS", "X_QUAT", "X_RATE", "X_ROTOR", "X_SOC", "X_VEL", "X_VRC", "Plant", "euler_from_state",
-    "initial_state", "quat_from_euler", "rotation_matrix",
+    # truth model (19-state plant): model/plant.py; its layout and named accessors: model/state.py
+    "N_STATE", "X_POS", "X_QUAT", "X_RATE", "X_ROTOR", "X_SOC", "X_VEL", "X_VRC", "Plant", "actuation",
+    "euler_from_state", "initial_state", "quat_from_euler", "rigid_body", "rotation_matrix", "rotor_positions_m",
+    "state",
 ]
