@@ -20,6 +20,8 @@ from ..params import Params, PidGains
 from . import kernel as K
 from .backends import PlantBackend, PlantKind, RigidBody
 
+_X_Z, _X_P = st.X_Z, st.X_P
+
 
 @dataclass(frozen=True)
 class Wind:
@@ -320,7 +322,8 @@ class VehicleSim:
 
     def state_is_finite(self) -> bool:
         """False once NaN/inf entered the plant (it spreads through the coupled state at once)."""
-        return math.isfinite(st.altitude_m(self.x) + st.body_rates_rad_s(self.x)[0])
+        x = self.x  # indexed directly: this runs every outer cycle, and the accessors' views cost microseconds
+        return math.isfinite(x[_X_Z] + x[_X_P])
 
     def counters(self) -> dict[str, int]:
         out = {"imu_ticks": int(self.C[K.C_IMU_TICKS]), "plant_ticks": int(self.C[K.C_PLANT_TICKS]),
