@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from ...params import Params
+from .. import stats
 from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
@@ -19,15 +20,16 @@ from .common import (
     _fmt,
     _nan,
     _plt,
-    claim_adder,
+    claim_row,
     make_trial,
     mean_sd,
+    not_testable_row,
     num,
+    paired_claim,
 )
 from .paper_values import PAPER_ARPI
 
-#: the magnitude claim holds when each of our means is within this fraction of the paper's value
-ARPI_MAGNITUDE_TOLERANCE = 0.25
+READING_ARPI = "ARPI = amplitude / IAE (our definition; the paper gives none)"
 
 ARPI_DEFINITION = (
     "ARPI = step amplitude / IAE, where IAE is the integral of |angle - reference| over the "
@@ -87,6 +89,7 @@ class ArpiStudy(Study):
                 }
             )
         self.numbers = {r["controller"]: r for r in rows}
+        self.numbers["raw"] = vals
         suffix = "" if self.params is self.ctx.main else f"_{self.params.name}"
         sec = Section(
             f"{self.title} [{self.params.name}]",
@@ -138,32 +141,35 @@ class ArpiStudy(Study):
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        add = claim_adder(rows)
-        nm = self.numbers
-        m = nm.get("MPC-PID", {}).get("mean", _nan())
+        raw = self.numbers.get("raw", {})
+        m = raw.get("MPC-PID")
+        paper = f"about {PAPER_ARPI['MPC-PID']:g} vs about {PAPER_ARPI['PID']:g}"
         for lab in ("PID", TUNED_LABEL):
-            if lab in nm:
-                p = nm[lab]["mean"]
-                add(
-                    f"MPC-PID has a higher ARPI than {lab}",
-                    "V.E, Fig. 18",
-                    f"about {PAPER_ARPI['MPC-PID']:g} vs about {PAPER_ARPI['PID']:g}",
-                    set_name,
-                    f"mean {_fmt(m)} vs {_fmt(p)} 1/s",
-                    (m > p) if all(map(math.isfinite, (m, p))) else None,
-                )
-        p = nm.get("PID", {}).get("mean", _nan())
-        ok = None
-        if all(map(math.isfinite, (m, p))):
-            tol = ARPI_MAGNITUDE_TOLERANCE
-            ok = abs(m / PAPER_ARPI["MPC-PID"] - 1) <= tol and abs(p / PAPER_ARPI["PID"] - 1) <= tol
-        add(
-            f"ARPI about {PAPER_ARPI['MPC-PID']:g} (MPC-PID) and about {PAPER_ARPI['PID']:g} (PID)",
-            "V.E, Fig. 18",
-            f"{PAPER_ARPI['MPC-PID']:g} vs {PAPER_ARPI['PID']:g} (no definition given)",
-            set_name,
-            f"{_fmt(m)} vs {_fmt(p)} 1/s with our definition (within ±{ARPI_MAGNITUDE_TOLERANCE * 100:g} % counts "
-            "as holds)",
-            ok,
-        )
+            if m is not None and lab in raw:
+                rows.append(paired_claim(f"MPC-PID has a higher ARPI than {lab}", "V.E, Fig. 18", paper, set_name,
+                                         a=m, b=raw[lab], a_label="MPC-PID", b_label=lab, unit="1/s",
+                                         lower_is_better=False, reading=READING_ARPI))
+        paper_ratio = PAPER_ARPI["MPC-PID"] / PAPER_ARPI["PID"]
+        if m is not None and "PID" in raw:
+            iv = stats.ratio_interval(m, raw["PID"])
+            if not iv.defined:
+                verdict = stats.INCONCLUSIVE
+            else:
+                verdict = stats.HOLDS if iv.low <= paper_ratio <= iv.high else stats.DOES_NOT_HOLD
+            rows.append(claim_row(
+                f"ARPI ratio MPC-PID / PID about {paper_ratio:.2f} (13 / 9)", "V.E, Fig. 18",
+                f"{paper_ratio:.2f} (13 / 9)", set_name,
+                f"ratio of means {_fmt(iv.mean)}, {iv.level:.0%} CI [{_fmt(iv.low)}, {_fmt(iv.high)}] (paired "
+                f"bootstrap, n = {iv.n}); holds when the paper's ratio lies in the interval",
+                verdict=verdict, ci=(iv.low, iv.high), unit="ratio", n=iv.n,
+                reading=READING_ARPI + "; comparable only if the paper's ARPI is proportional to ours",
+                method="paired bootstrap of the ratio of means (BCa from 10 pairs, seeded)"))
+        mm = self.numbers.get("MPC-PID", {}).get("mean", _nan())
+        pm = self.numbers.get("PID", {}).get("mean", _nan())
+        rows.append(not_testable_row(
+            f"ARPI about {PAPER_ARPI['MPC-PID']:g} (MPC-PID) and about {PAPER_ARPI['PID']:g} (PID)", "V.E, Fig. 18",
+            f"{PAPER_ARPI['MPC-PID']:g} vs {PAPER_ARPI['PID']:g} (no definition given)", set_name,
+            f"ours {_fmt(mm)} vs {_fmt(pm)} 1/s; magnitudes not comparable: the paper does not define ARPI, so our "
+            "values and its values have no known common scale", "the paper's definition (formula and units) of ARPI",
+            reading=READING_ARPI))
         return rows

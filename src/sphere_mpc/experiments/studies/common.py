@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ...params import Params
+from .. import stats
 from ..report import Section
 from ..runner import Trial
 from ..trials import params_as_dict
@@ -71,6 +72,12 @@ class StudyConfig:
     tune_batch: int = 4  # fixed (not the worker count): the optimiser's path must not depend on it
     tune_seeds: tuple[int, ...] = (1, 2, 3)
     tune_seed: int = 7
+    #: seeds of the single-scenario studies (step, delay, disturbance and the claims' own studies): the first
+    #: one is drawn in the figures, all of them give the paired intervals of the claims
+    claim_seeds: int = 10
+    collision_rate_deg_s: float = 600.0  # Fig. 14: a collision that turns the attitude by about 30 deg
+    collision_s: float = 5.0
+    loss_rates: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -91,6 +98,9 @@ def make_config(quick: bool, trials: int | None = None) -> StudyConfig:
             voltage_soc_initial=0.2,
             tune_budget=8,
             tune_seeds=(1, 2),
+            claim_seeds=3,
+            collision_s=3.0,
+            loss_rates=(0.0, 0.3),
         )
     else:
         cfg = StudyConfig()
@@ -216,9 +226,12 @@ class Study:
         return []
 
 
-#: A "reduces"/"less than" claim holds only when the difference exceeds this fraction: a 0.4 % change in a
-#: peak is within what a different noise seed moves, not a mechanism's effect.
+#: the resolution of a comparison: a difference whose whole interval lies within +-this fraction of the
+#: reference value is no effect worth the name (a claimed improvement "does not hold"; a claimed effect of a
+#: plant factor is "not testable" in this model). Chosen before the interval verdicts were computed.
 MATERIAL_FRACTION = 0.02
+
+DEFAULT_READING = "default"
 
 
 def _clearly_less(a: float, b: float) -> bool:
@@ -226,7 +239,8 @@ def _clearly_less(a: float, b: float) -> bool:
 
 
 def _smaller_or_faster(peak_a: float, peak_b: float, rec_a: float, rec_b: float) -> bool | None:
-    """A deviates less than B: a clearly smaller peak, or no larger peak and a clearly faster recovery."""
+    """A deviates less than B: a clearly smaller peak, or no larger peak and a clearly faster recovery
+    (one-seed comparisons only; paired claims use :func:`paired_claim`)."""
     if not all(map(math.isfinite, (peak_a, peak_b))):
         return None
     faster = math.isfinite(rec_a) and (not math.isfinite(rec_b) or _clearly_less(rec_a, rec_b))
@@ -234,23 +248,146 @@ def _smaller_or_faster(peak_a: float, peak_b: float, rec_a: float, rec_b: float)
 
 
 def _verdict(ok: bool | None) -> str:
-    return "not tested" if ok is None else ("holds" if ok else "does not hold")
+    return stats.INCONCLUSIVE if ok is None else (stats.HOLDS if ok else stats.DOES_NOT_HOLD)
 
 
 def _fmt(x: float, spec: str = ".2f") -> str:
     return format(x, spec) if math.isfinite(x) else "n/a"
 
 
-def claim_row(claim: str, ref: str, paper: str, set_name: str, ours: str, ok: bool | None) -> dict[str, Any]:
-    """One row of the claims table: the paper's statement, our number, holds / does not hold / not tested."""
+def _null(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def claim_row(claim: str, ref: str, paper: str, set_name: str, ours: str, ok: bool | None = None, *,
+              verdict: str | None = None, ci: tuple[float, float] | None = None, unit: str = "",
+              reading: str = DEFAULT_READING, testable_if: str = "", comparison: str = "", n: int | None = None,
+              method: str = "") -> dict[str, Any]:
+    """One row of the claims table. ``verdict`` (one of :data:`~..stats.VERDICTS`) wins over ``ok`` (the old
+    boolean form: True holds, False does not hold, None inconclusive); ``ci`` is the interval of the compared
+    difference in ``unit`` (None: no interval applies); ``testable_if`` says what would make a not-testable
+    claim testable."""
+    v = verdict if verdict is not None else _verdict(ok)
+    if v not in stats.VERDICTS:
+        raise ValueError(f"unknown verdict {v!r}")
+    lo, hi = ci if ci is not None else (math.nan, math.nan)
     return {"claim": claim, "paper ref": ref, "paper says": paper, "params": set_name, "ours": ours,
-            "verdict": _verdict(ok)}
+            "verdict": v, "ci_low": _null(lo), "ci_high": _null(hi), "unit": unit, "comparison": comparison,
+            "n": n, "reading": reading, "method": method, "testable_if": testable_if}
 
 
 def claim_adder(rows: list[dict[str, Any]]):
-    """``add(claim, ref, paper, set_name, ours, ok)``: append one :func:`claim_row` to ``rows``."""
+    """``add(claim, ref, paper, set_name, ours, ok, **kw)``: append one :func:`claim_row` to ``rows``."""
 
-    def add(claim: str, ref: str, paper: str, set_name: str, ours: str, ok: bool | None) -> None:
-        rows.append(claim_row(claim, ref, paper, set_name, ours, ok))
+    def add(claim: str, ref: str, paper: str, set_name: str, ours: str, ok: bool | None = None, **kw: Any) -> None:
+        rows.append(claim_row(claim, ref, paper, set_name, ours, ok, **kw))
 
     return add
+
+
+def _iv_text(iv: stats.Interval, unit: str, spec: str) -> str:
+    u = f" {unit}" if unit and not unit.startswith("°") else unit
+    if not iv.defined:
+        return f"{_fmt(iv.mean, spec)}{u} (n = {iv.n}: no interval below {stats.MIN_N} pairs)"
+    return (f"{_fmt(iv.mean, spec)}{u}, {iv.level:.1%} CI [{_fmt(iv.low, spec)}, {_fmt(iv.high, spec)}] "
+            f"(n = {iv.n})")
+
+
+def paired_claim(claim: str, ref: str, paper: str, set_name: str, *, a: Sequence[float], b: Sequence[float],
+                 a_label: str, b_label: str, unit: str, lower_is_better: bool = True,
+                 reading: str = DEFAULT_READING, margin: float | None = None, spec: str = ".2f",
+                 level: float = stats.LEVEL, what: str = "") -> dict[str, Any]:
+    """The row of "A is better than B" from per-seed values ``a`` and ``b`` (same seeds, same order).
+
+    The interval is of mean(a - b) in ``unit``; better means lower when ``lower_is_better``. The verdict
+    (:func:`~..stats.claim_verdict`): holds when better, does not hold when worse or when the interval lies within
+    +-``margin`` (default :data:`MATERIAL_FRACTION` of |mean(b)|), inconclusive otherwise."""
+    iv = stats.mean_interval(a, b, level)
+    sign = -1.0 if lower_is_better else 1.0
+    fav = stats.Interval(sign * iv.mean, *sorted((sign * iv.low, sign * iv.high)), iv.n, iv.level)
+    if margin is None:
+        mb = mean_sd(b)[0]
+        margin = MATERIAL_FRACTION * abs(mb) if math.isfinite(mb) else 0.0
+    verdict = stats.claim_verdict(fav, margin)
+    comp = fav.outcome() or "no interval"
+    ma, mb = mean_sd(a)[0], mean_sd(b)[0]
+    ours = (f"{what + ': ' if what else ''}{a_label} {_fmt(ma, spec)} vs {b_label} {_fmt(mb, spec)} {unit}; "
+            f"{a_label} minus {b_label} {_iv_text(iv, unit, spec)}: {comp} (margin ±{_fmt(margin, '.3g')} {unit})")
+    return claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=(iv.low, iv.high), unit=unit,
+                     reading=reading, comparison=comp, n=iv.n, method=stats.METHOD)
+
+
+def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
+                 pairs: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit: str,
+                 lower_is_better: bool = True, reading: str = DEFAULT_READING, spec: str = ".2f",
+                 what: str = "") -> dict[str, Any]:
+    """"A is better than B in every condition": one paired comparison per condition (``pairs``: condition ->
+    (a, b)) at the Bonferroni level; holds when every one holds, does not hold when any does not, else
+    inconclusive. The interval shown is the condition's whose favourable bound is weakest."""
+    level = stats.family_level(len(pairs))
+    sub = {c: paired_claim(claim, ref, paper, set_name, a=a, b=b, a_label="a", b_label="b", unit=unit,
+                           lower_is_better=lower_is_better, level=level, spec=spec)
+           for c, (a, b) in pairs.items()}
+    verdicts = [r["verdict"] for r in sub.values()]
+    if verdicts and all(v == stats.HOLDS for v in verdicts):
+        verdict = stats.HOLDS
+    elif stats.DOES_NOT_HOLD in verdicts:
+        verdict = stats.DOES_NOT_HOLD
+    else:
+        verdict = stats.INCONCLUSIVE
+
+    def weakness(r: dict[str, Any]) -> float:  # the favourable end nearest to (or beyond) zero
+        bound = r["ci_high"] if lower_is_better else r["ci_low"]
+        if bound is None:
+            return math.inf
+        return bound if lower_is_better else -bound
+
+    worst = max(sub, key=lambda c: weakness(sub[c])) if sub else None
+    parts = []
+    for c, r in sub.items():
+        lo, hi = r["ci_low"], r["ci_high"]
+        iv = f"[{_fmt(lo if lo is not None else math.nan, spec)}, {_fmt(hi if hi is not None else math.nan, spec)}]"
+        parts.append(f"{c} {iv} {r['comparison']}")
+    ours = (f"{what + ': ' if what else ''}difference per condition ({unit}, Bonferroni {level:.2%} each): "
+            + "; ".join(parts))
+    w = sub[worst] if worst is not None else {"ci_low": None, "ci_high": None, "n": 0, "comparison": ""}
+    ci = tuple(math.nan if x is None else x for x in (w["ci_low"], w["ci_high"]))
+    return claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=ci, unit=unit, reading=reading,
+                     comparison=f"weakest: {worst} {w['comparison']}" if worst else "", n=w["n"],
+                     method=stats.METHOD)
+
+
+def factor_claim(claim: str, ref: str, paper: str, set_name: str, *, levels: Mapping[str, Sequence[float]],
+                 unit: str, rises: bool = True, reading: str = DEFAULT_READING, spec: str = ".2f",
+                 factor: str = "the factor") -> dict[str, Any]:
+    """"The quantity rises (falls) monotonically with a plant factor": ``levels`` in increasing order of the
+    factor, each with per-seed values on the same seeds. Not testable when the effect of the whole range (last
+    level minus first) has its interval within +-:data:`MATERIAL_FRACTION` of the first level's mean: the model
+    barely responds to the factor, so it cannot test the claim. Otherwise every consecutive step is a paired
+    comparison at the Bonferroni level (the interval shown is the weakest step's)."""
+    names = list(levels)
+    base = mean_sd(levels[names[0]])[0]
+    resolution = MATERIAL_FRACTION * abs(base) if math.isfinite(base) else 0.0
+    whole = stats.mean_interval(levels[names[-1]], levels[names[0]])
+    means = " -> ".join(f"{_fmt(mean_sd(levels[c])[0], spec)}" for c in names)
+    if whole.within(resolution):
+        ours = (f"{' -> '.join(names)}: {means} {unit}; {names[-1]} minus {names[0]} {_iv_text(whole, unit, spec)}, "
+                f"within the resolution ±{_fmt(resolution, '.3g')} {unit}")
+        return claim_row(claim, ref, paper, set_name, ours, verdict=stats.NOT_TESTABLE, ci=(whole.low, whole.high),
+                         unit=unit, reading=reading, comparison=stats.INDISTINGUISHABLE, n=whole.n,
+                         method=stats.METHOD,
+                         testable_if=f"a plant in which {factor} moves the measured quantity by more than "
+                                     f"{MATERIAL_FRACTION:.0%} (e.g. a translational-rotational coupling of drag, "
+                                     "or a flight with larger speeds)")
+    steps = {f"{names[i]} -> {names[i + 1]}": (levels[names[i + 1]], levels[names[i]]) for i in range(len(names) - 1)}
+    row = family_claim(claim, ref, paper, set_name, pairs=steps, unit=unit, lower_is_better=not rises,
+                       reading=reading, spec=spec)
+    row["ours"] = f"{' -> '.join(names)}: {means} {unit}; consecutive steps: " + row["ours"].split(": ", 1)[1]
+    return row
+
+
+def not_testable_row(claim: str, ref: str, paper: str, set_name: str, why: str, testable_if: str,
+                     reading: str = DEFAULT_READING) -> dict[str, Any]:
+    """A claim this model or study cannot test: ``why`` in the row, and what would make it testable."""
+    return claim_row(claim, ref, paper, set_name, why, verdict=stats.NOT_TESTABLE, reading=reading,
+                     testable_if=testable_if)

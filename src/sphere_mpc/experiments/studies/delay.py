@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from ...params import Params
+from .. import stats
 from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
@@ -19,11 +22,31 @@ from .common import (
     _nan,
     _plt,
     _series,
-    claim_adder,
+    claim_row,
     make_trial,
     num,
+    paired_claim,
 )
 from .paper_values import PAPER_FIG9_OVERSHOOT_BOUND_DEG
+
+#: the smallest angle change that counts as "the state changed" in the first delay window (the attitude
+#: estimate's noise is well below it); chosen before the measure was computed
+INITIAL_CHANGE_RESOLUTION_DEG = 0.1
+
+
+def initial_change_deg(r: dict[str, Any] | None, window_s: float, t_step_s: float = 0.5) -> float:
+    """How far the angle moved toward the target from the step to ``window_s`` later (deg), from the series."""
+    ser = _series(r)
+    if ser is None:
+        return _nan()
+    t, ang, ref = ser["t_s"], ser["angle_deg"], ser["ref_deg"]
+    i0 = int(np.searchsorted(t, t_step_s))
+    i1 = int(np.searchsorted(t, t_step_s + window_s))
+    if i1 >= t.size:
+        return _nan()
+    direction = np.sign(ref[min(i0 + 1, t.size - 1)] - ang[i0]) or 1.0
+    return float(direction * (ang[i1] - ang[i0]))
+
 
 #: MPC-PID without the input-delay compensation of eq. 8-11
 NO_DELAY_COMPENSATION = ControllerSpec("MPC-PID, no delay compensation", "mpc-pid", {"delay_compensation": False},
@@ -61,24 +84,38 @@ class DelayStudy(Study):
                 self.params,
                 s,
                 self.scenario(c.fig8_delay_steps),
-                SEED_SINGLE,
+                SEED_SINGLE + i,
                 series=True,
             )
             for s in self.fig8_specs
+            for i in range(c.claim_seeds)
         ]
         if self.fig9:
             out += [
                 make_trial(
-                    self.name, f"fig9_d{d}", self.params, MPC_PID, self.scenario(d), SEED_SINGLE, series=True
+                    self.name, f"fig9_d{d}", self.params, MPC_PID, self.scenario(d), SEED_SINGLE + i, series=i == 0
                 )
                 for d in c.delay_steps
+                for i in range(c.claim_seeds)
             ]
         return out
 
     def summary(self, results: list[dict[str, Any]]) -> Section:
         c = self.ctx.cfg
-        n8 = len(self.fig8_specs)
-        r8, r9 = results[:n8], results[n8:]
+        k = c.claim_seeds
+        n8 = len(self.fig8_specs) * k
+        r8_all, r9_all = results[:n8], results[n8:]
+        window_s = c.fig8_delay_steps * c.delay_step_s
+        for j, s in enumerate(self.fig8_specs):
+            rs = r8_all[j * k : (j + 1) * k]
+            self.numbers[f"{s.label} seeds"] = {
+                "rmse_deg": [num(r, "rmse_deg") for r in rs],
+                "initial_change_deg": [initial_change_deg(r, window_s) for r in rs],
+            }
+        self.numbers["fig9 seeds"] = {
+            d: [num(r, "overshoot_deg") for r in r9_all[i * k : (i + 1) * k]] for i, d in enumerate(c.delay_steps)
+        }
+        r8, r9 = r8_all[::k], r9_all[::k]  # tables and figures: the first seed
         suffix = "" if self.params is self.ctx.main else f"_{self.params.name}"
         delay_ms = c.fig8_delay_steps * c.delay_step_s * 1000
         sec = Section(
@@ -168,41 +205,44 @@ class DelayStudy(Study):
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        add = claim_adder(rows)
         nm = self.numbers
-        m, p, nc = nm.get("MPC-PID"), nm.get("PID"), nm.get(NO_DELAY_COMPENSATION.label)
+        c = self.ctx.cfg
+        m, p, nc = (nm.get(f"{lab} seeds") for lab in ("MPC-PID", "PID", NO_DELAY_COMPENSATION.label))
+        delay = f"{c.fig8_delay_steps * c.delay_step_s * 1000:g} ms"
         if m and p:
-            a, b = m["rmse_deg"], p["rmse_deg"]
-            add(
-                "Under input delay MPC-PID tracks better than PID",
-                "IV.C, Fig. 8",
-                "yes",
-                set_name,
-                f"RMSE {_fmt(a)}° vs {_fmt(b)}°",
-                (a < b) if all(map(math.isfinite, (a, b))) else None,
-            )
+            rows.append(paired_claim(f"Under input delay ({delay}) MPC-PID tracks better than PID", "IV.C, Fig. 8",
+                                     "yes", set_name, a=m["rmse_deg"], b=p["rmse_deg"], a_label="MPC-PID",
+                                     b_label="PID", unit="°", what="RMSE"))
+            rows.append(paired_claim(
+                f"Fig. 8 initial moments: MPC-PID changes the state within the first delay window ({delay}) while "
+                "PID remains unchanged", "IV.C, Fig. 8", "PID 'remains unchanged initially'; MPC-PID 'controls the "
+                "state change during these initial moments'", set_name, a=m["initial_change_deg"],
+                b=p["initial_change_deg"], a_label="MPC-PID", b_label="PID", unit="°", lower_is_better=False,
+                margin=INITIAL_CHANGE_RESOLUTION_DEG,
+                what=f"angle moved toward the target from the step to the step + {delay}",
+                reading="measure: angle moved toward the target over the first delay window after the step"))
         if m and nc:
-            a, b = m["rmse_deg"], nc["rmse_deg"]
-            oa, ob = m["overshoot_deg"], nc["overshoot_deg"]
-            add(
-                "Delay compensation improves MPC-PID under delay",
-                "IV.C, Fig. 8",
-                "yes",
-                set_name,
-                f"RMSE {_fmt(a)}° (on) vs {_fmt(b)}° (off); overshoot {_fmt(oa)}° vs {_fmt(ob)}°",
-                (a < b) if all(map(math.isfinite, (a, b))) else None,
-            )
-        f9 = nm.get("fig9") or []
+            rows.append(paired_claim("Delay compensation improves MPC-PID under delay", "IV.C, Fig. 8", "yes",
+                                     set_name, a=m["rmse_deg"], b=nc["rmse_deg"], a_label="on", b_label="off",
+                                     unit="°", what="RMSE"))
+        f9 = nm.get("fig9 seeds") or {}
         if f9:
-            ov = [r["overshoot_deg"] for r in f9]
-            fin = all(map(math.isfinite, ov))
-            worst = max(ov) if fin else _nan()
-            add(
-                f"MPC-PID overshoot stays within {PAPER_FIG9_OVERSHOOT_BOUND_DEG:g}° for every delay of 0-5 steps",
-                "IV.C, Fig. 9",
-                f"< {PAPER_FIG9_OVERSHOOT_BOUND_DEG:g}°",
-                set_name,
-                "overshoot " + ", ".join(f"{r['delay_steps']}: {_fmt(r['overshoot_deg'])}°" for r in f9),
-                (worst < PAPER_FIG9_OVERSHOOT_BOUND_DEG) if fin else None,
-            )
+            bound = PAPER_FIG9_OVERSHOOT_BOUND_DEG
+            level = stats.family_level(len(f9))
+            ivs = {d: stats.mean_interval(v, None, level) for d, v in f9.items()}
+            if all(iv.defined and iv.high < bound for iv in ivs.values()):
+                verdict = stats.HOLDS
+            elif any(iv.defined and iv.low > bound for iv in ivs.values()):
+                verdict = stats.DOES_NOT_HOLD
+            else:
+                verdict = stats.INCONCLUSIVE
+            worst = max(ivs, key=lambda d: ivs[d].high if ivs[d].defined else math.inf)
+            rows.append(claim_row(
+                f"MPC-PID overshoot stays within {bound:g}° for every delay of 0-5 steps", "IV.C, Fig. 9",
+                f"< {bound:g}°", set_name,
+                "mean overshoot [CI] per delay step: " + ", ".join(
+                    f"{d}: {_fmt(iv.mean)} [{_fmt(iv.low)}, {_fmt(iv.high)}]°" for d, iv in ivs.items())
+                + f" (Bonferroni {level:.2%} each; holds when every upper bound is below {bound:g}°)",
+                verdict=verdict, ci=(ivs[worst].low, ivs[worst].high), unit="°", n=ivs[worst].n,
+                comparison=f"worst: {worst} steps", method=stats.METHOD))
         return rows

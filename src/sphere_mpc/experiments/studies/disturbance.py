@@ -13,13 +13,11 @@ from .common import (
     ControllerSpec,
     Study,
     _color,
-    _fmt,
     _plt,
     _series,
-    _smaller_or_faster,
-    claim_adder,
     make_trial,
     num,
+    paired_claim,
 )
 
 #: MPC-PID with Algorithm 2's disturbance suppression off (Fig. 7's mechanism removed)
@@ -50,12 +48,18 @@ class DisturbanceStudy(Study):
 
     def trials(self) -> list[Trial]:
         return [
-            make_trial(self.name, "jump", self.params, s, self.scenario(), SEED_SINGLE, series=True)
+            make_trial(self.name, "jump", self.params, s, self.scenario(), SEED_SINGLE + i, series=i == 0)
             for s in self.specs
+            for i in range(self.ctx.cfg.claim_seeds)
         ]
 
     def summary(self, results: list[dict[str, Any]]) -> Section:
         cols = ["controller", "peak_deviation_deg", "recovery_time_s", "rmse_deg"]
+        k = self.ctx.cfg.claim_seeds
+        for j, s in enumerate(self.specs):
+            rs = results[j * k : (j + 1) * k]
+            self.numbers[f"{s.label} seeds"] = {c: [num(r, c) for r in rs] for c in cols[1:]}
+        results = results[::k]  # table and figure: the first seed
         rows = []
         for s, r in zip(self.specs, results, strict=True):
             rows.append(
@@ -112,30 +116,18 @@ class DisturbanceStudy(Study):
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        add = claim_adder(rows)
         nm = self.numbers
-        m, p, off = nm.get("MPC-PID"), nm.get("PID"), nm.get(SUPPRESSION_OFF.label)
-        if m and p:
-            a, b = m["peak_deviation_deg"], p["peak_deviation_deg"]
-            add(
-                "MPC-PID deviates less than PID after a disturbance",
-                "IV.B, Fig. 6",
-                "yes",
-                set_name,
-                f"peak {_fmt(a)}° vs {_fmt(b)}°; recovery {_fmt(m['recovery_time_s'])} s vs "
-                f"{_fmt(p['recovery_time_s'])} s",
-                _smaller_or_faster(a, b, m["recovery_time_s"], p["recovery_time_s"]),
-            )
-        if m and off:
-            a, b = m["peak_deviation_deg"], off["peak_deviation_deg"]
-            ra, rb = m["recovery_time_s"], off["recovery_time_s"]
-            ok = _smaller_or_faster(a, b, ra, rb)
-            add(
-                "The disturbance-suppression mechanism reduces the deviation",
-                "IV.B, Fig. 7",
-                "yes",
-                set_name,
-                f"suppression on: peak {_fmt(a)}°, recovery {_fmt(ra)} s; off: {_fmt(b)}°, {_fmt(rb)} s",
-                ok,
-            )
+        m, p, off = (nm.get(f"{lab} seeds") for lab in ("MPC-PID", "PID", SUPPRESSION_OFF.label))
+        for other, claim, ref, labels in ((p, "MPC-PID deviates less than PID after a disturbance", "IV.B, Fig. 6",
+                                           ("MPC-PID", "PID")),
+                                          (off, "The disturbance-suppression mechanism reduces the deviation",
+                                           "IV.B, Fig. 7", ("on", "off"))):
+            if not (m and other):
+                continue
+            rows.append(paired_claim(f"{claim} (peak deviation)", ref, "yes", set_name, a=m["peak_deviation_deg"],
+                                     b=other["peak_deviation_deg"], a_label=labels[0], b_label=labels[1], unit="°",
+                                     what="peak deviation"))
+            rows.append(paired_claim(f"{claim} (recovery time into ±1°)", ref, "yes", set_name,
+                                     a=m["recovery_time_s"], b=other["recovery_time_s"], a_label=labels[0],
+                                     b_label=labels[1], unit="s", what="recovery time"))
         return rows

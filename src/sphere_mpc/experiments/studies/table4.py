@@ -18,11 +18,12 @@ from .common import (
     Context,
     Study,
     _color,
-    _fmt,
     _plt,
-    claim_adder,
+    factor_claim,
+    family_claim,
     make_trial,
     mean_sd,
+    not_testable_row,
     num,
 )
 from .paper_values import PAPER_TABLE4, paper_table4_rows_mpc_pid_lower
@@ -119,7 +120,7 @@ class Table4Study(Study):
                 }
             )
             rows.append(d)
-        self.numbers = {"stats": stats, "labels": [s.label for s in self.specs]}
+        self.numbers = {"stats": stats, "raw": raw, "labels": [s.label for s in self.specs]}
         fmts = {c: ".2f" for c in cols if c.endswith(("mean", "SD"))}
         fmts.update({c: ".3f" for c in cols if "paired" in c})
         suffix = "" if self.params is self.ctx.main else f"_{self.params.name}"
@@ -196,44 +197,20 @@ class Table4Study(Study):
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        add = claim_adder(rows)
-        stats = self.numbers.get("stats", {})
+        raw = self.numbers.get("raw", {})
         labels = self.numbers.get("labels", [])
         paper_rows = f"{paper_table4_rows_mpc_pid_lower()}/{len(PAPER_TABLE4)}"  # the paper's MPC-PID lower
         for pid_label in ("PID", TUNED_LABEL):
+            claim = f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row"
+            paper = (f"{paper_rows} rows (real flight, vs its PID)" if pid_label == "PID"
+                     else f"(the paper has no tuned PID; vs its PID: {paper_rows} rows)")
             if "MPC-PID" in labels and pid_label in labels:
-                wins = [r for r in TABLE4_ROWS if stats[r]["MPC-PID"][0] < stats[r][pid_label][0]]
-                fin = all(
-                    math.isfinite(stats[r]["MPC-PID"][0]) and math.isfinite(stats[r][pid_label][0])
-                    for r in TABLE4_ROWS
-                )
-                lost = [r for r in TABLE4_ROWS if r not in wins]
-                ours = f"lower in {len(wins)}/{len(TABLE4_ROWS)} rows" + (
-                    f"; not in: {', '.join(lost)}" if lost else ""
-                )
-                n_all = self.ctx.cfg.table4_trials * len(TABLE4_ROWS)
-                failed = {lab: n_all - sum(stats[r][lab][2] for r in TABLE4_ROWS) for lab in ("MPC-PID", pid_label)}
-                if any(failed.values()):
-                    ours += "; runs that did not complete (excluded from the means): " + ", ".join(
-                        f"{lab} {k}" for lab, k in failed.items())
-                add(
-                    f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row",
-                    "Table IV, V.F",
-                    f"{paper_rows} rows (real flight, vs its PID)" if pid_label == "PID"
-                    else f"(the paper has no tuned PID; vs its PID: {paper_rows} rows)",
-                    set_name,
-                    ours,
-                    (len(wins) == len(TABLE4_ROWS)) if fin else None,
-                )
+                pairs = {r: (raw[r]["MPC-PID"], raw[r][pid_label]) for r in TABLE4_ROWS}
+                rows.append(family_claim(claim, "Table IV, V.F", paper, set_name, pairs=pairs, unit="°",
+                                         what=f"MPC-PID minus {pid_label} RMSE"))
             else:
-                add(
-                    f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row",
-                    "Table IV",
-                    paper_rows,
-                    set_name,
-                    "controller not available",
-                    None,
-                )
+                rows.append(not_testable_row(claim, "Table IV", paper, set_name, "controller not available",
+                                             f"a build of {pid_label} and MPC-PID"))
 
         def paper_seq(lab: str, conds: Sequence[str]) -> str:
             idx = {"MPC-PID": 0, "PID": 1}.get(lab)
@@ -241,26 +218,17 @@ class Table4Study(Study):
                 return "yes (no tuned PID in the paper)"
             return "yes (" + " -> ".join(f"{PAPER_TABLE4[c][idx][0]:g}" for c in conds) + " deg)"
 
+        factors = (
+            ("RMSE rises monotonically with drag", "V.F text, Table IV", ("baseline", "+50% drag", "+100% drag"),
+             "drag"),
+            ("RMSE rises monotonically with latency", "V.F text, Table IV",
+             ("baseline", "10 ms latency", "30 ms latency", "50 ms latency"), "latency"),
+            ("Reducing the mass improves tracking (-30 % mass)", "V.F text, Table IV", ("-30% mass", "baseline"),
+             "mass"),
+            ("+30 % mass worsens tracking", "Table IV", ("baseline", "+30% mass"), "mass"),
+        )
         for lab in labels:
-            b = stats["baseline"][lab][0]
-            d1, d2 = stats["+50% drag"][lab][0], stats["+100% drag"][lab][0]
-            l1, l3, l5 = (stats[f"{x} ms latency"][lab][0] for x in (10, 30, 50))
-            ok = (d1 > b and d2 > b) if all(map(math.isfinite, (b, d1, d2))) else None
-            add(f"Drag increases the RMSE ({lab})", "V.F text",
-                paper_seq(lab, ("baseline", "+50% drag", "+100% drag")), set_name,
-                f"baseline {_fmt(b)}, +50% {_fmt(d1)}, +100% {_fmt(d2)} deg", ok)
-            ok = (l1 > b and l3 > b and l5 > b) if all(map(math.isfinite, (b, l1, l3, l5))) else None
-            add(f"Latency increases the RMSE ({lab})", "V.F text",
-                paper_seq(lab, ("baseline", "10 ms latency", "30 ms latency", "50 ms latency")), set_name,
-                f"baseline {_fmt(b)}, 10 ms {_fmt(l1)}, 30 ms {_fmt(l3)}, 50 ms {_fmt(l5)} deg", ok)
-            m7 = stats["-30% mass"][lab][0]
-            ok = (m7 < b) if all(map(math.isfinite, (b, m7))) else None
-            add(
-                f"Reducing the mass improves tracking ({lab})",
-                "V.F text",
-                paper_seq(lab, ("baseline", "-30% mass")),
-                set_name,
-                f"-30% mass {_fmt(m7)} vs baseline {_fmt(b)} deg",
-                ok,
-            )
+            for claim, ref, conds, factor in factors:
+                rows.append(factor_claim(f"{claim} ({lab})", ref, paper_seq(lab, conds), set_name,
+                                         levels={c: raw[c][lab] for c in conds}, unit="°", factor=factor))
         return rows

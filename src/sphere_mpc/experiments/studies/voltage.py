@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from ...params import Params
@@ -19,9 +18,9 @@ from .common import (
     _fmt,
     _plt,
     _series,
-    claim_adder,
     make_trial,
     num,
+    paired_claim,
 )
 
 
@@ -130,21 +129,13 @@ class VoltageStudy(Study):
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        add = claim_adder(rows)
         nm = self.numbers
         for base in ("PID", "MPC-PID"):
             on, off = nm.get(f"{base}, compensation on"), nm.get(f"{base}, compensation off")
-            if on and off:
-                a, b = on["altitude_drift_m"], off["altitude_drift_m"]
-                ea, eb = on["rmse_deg"], off["rmse_deg"]
-                add(
-                    f"Voltage compensation keeps the flight steadier as the battery sags ({base})",
-                    "III, eq. 12",
-                    "yes (design claim)",
-                    set_name,
-                    f"altitude drift {_fmt(a, '.3f')} m (on) vs {_fmt(b, '.3f')} m (off); RMSE "
-                    f"{_fmt(ea)}° vs "
-                    f"{_fmt(eb)}°",
-                    (a < b) if all(map(math.isfinite, (a, b))) else None,
-                )
+            if on and off:  # one (long) flight per variant: n = 1 gives no interval, so the row is inconclusive
+                rows.append(paired_claim(
+                    f"Voltage compensation keeps the flight steadier as the battery sags ({base})", "III, eq. 12",
+                    "yes (design claim)", set_name, a=[on["altitude_drift_m"]], b=[off["altitude_drift_m"]],
+                    a_label="on", b_label="off", unit="m", spec=".3f",
+                    what=f"altitude drift (RMSE {_fmt(on['rmse_deg'])}° on vs {_fmt(off['rmse_deg'])}° off)"))
         return rows
