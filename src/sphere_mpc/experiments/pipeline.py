@@ -21,7 +21,7 @@ from .. import __version__
 from ..control.mpc import qp_solver_build
 from ..errors import PhysicsWarning
 from ..params import Params, load_params, params_to_toml
-from .report import Figure, Report, Section, Table, figure_png, git_commit, write_report
+from .report import Figure, Report, Section, Table, claims_section, figure_png, git_commit, write_report
 from .runner import Executor, RunStats, Trial, TrialStore, code_fingerprint, run_trials
 from .studies import (
     ARPI_DEFINITION,
@@ -31,9 +31,11 @@ from .studies import (
     SIM_OVERRIDES,
     TUNED_LABEL,
     ArpiStudy,
+    CollisionStudy,
     Context,
     DelayStudy,
     DisturbanceStudy,
+    LossStudy,
     StepStudy,
     Study,
     StudyConfig,
@@ -186,6 +188,8 @@ def run_pipeline(
             "arpi": ArpiStudy(ctx, p),
         }
         if p is ctx.main:
+            st["collision"] = CollisionStudy(ctx, p)
+            st["loss"] = LossStudy(ctx, p)
             st["voltage"] = VoltageStudy(ctx, p)
         per_set[p.name] = st
         ordered += list(st.values())
@@ -201,28 +205,9 @@ def run_pipeline(
     wall = time.perf_counter() - t0
 
     main = ctx.main
-    order = ["step", "disturbance", "delay", "table4", "arpi", "voltage"]
+    order = ["step", "disturbance", "collision", "delay", "loss", "table4", "arpi", "voltage"]
     sections: list[Section] = []
-    n_hold = sum(r["verdict"] == "holds" for r in claims)
-    n_not = sum(r["verdict"] == "does not hold" for r in claims)
-    claims_sec = Section(
-        "Claims of the paper: do they hold in simulation?",
-        [
-            f"Each claim of the paper, our number and the verdict, per parameter set: {n_hold} hold, "
-            f"{n_not} do not "
-            "hold, the rest were not tested. The verdicts come from this run's trials; nothing was "
-            "tuned toward "
-            "the paper's numbers (the PID tuning minimises tracking RMSE on training seeds only)."
-        ],
-        tables=[
-            Table(
-                "claims",
-                "Claims table",
-                ["claim", "paper ref", "paper says", "params", "ours", "verdict"],
-                claims,
-            )
-        ],
-    )
+    claims_sec = claims_section(claims)
     sections.append(claims_sec)
     for name in order:
         for p in sets:

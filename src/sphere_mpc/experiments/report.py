@@ -46,6 +46,11 @@ class Table:
     rows: list[dict[str, Any]]
     caption: str = ""
     formats: dict[str, str] = field(default_factory=dict)  # column -> format spec for display
+    data_columns: list[str] = field(default_factory=list)  # written to the CSV and JSON only, not displayed
+
+    @property
+    def all_columns(self) -> list[str]:
+        return [*self.columns, *(c for c in self.data_columns if c not in self.columns)]
 
     def cell(self, row: Mapping[str, Any], col: str) -> str:
         v = row.get(col, "")
@@ -108,9 +113,9 @@ def _csv_value(v: Any) -> str:
 def table_csv(table: Table) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(table.columns)
+    w.writerow(table.all_columns)
     for r in table.rows:
-        w.writerow([_csv_value(r.get(c)) for c in table.columns])
+        w.writerow([_csv_value(r.get(c)) for c in table.all_columns])
     return buf.getvalue()
 
 
@@ -125,9 +130,12 @@ def _json_safe(v: Any) -> Any:
 
 
 def table_json(table: Table) -> str:
-    doc = {"name": table.name, "title": table.title, "caption": table.caption, "columns": table.columns,
-           "rows": [{c: _json_safe(r.get(c)) for c in table.columns} for r in table.rows]}
+    doc = {"name": table.name, "title": table.title, "caption": table.caption, "columns": table.all_columns,
+           "rows": [{c: _json_safe(r.get(c)) for c in table.all_columns} for r in table.rows]}
     return json.dumps(doc, indent=1, sort_keys=False) + "\n"
+
+
+_VERDICT_CSS = {"holds": "ok", "does not hold": "bad", "inconclusive": "mid", "not testable": "nt"}
 
 
 def _html_table(t: Table) -> str:
@@ -138,9 +146,8 @@ def _html_table(t: Table) -> str:
         for c in t.columns:
             txt = html.escape(t.cell(r, c))
             cls = ""
-            if txt in ("holds", "does not hold", "partly", "not tested"):
-                cls = {"holds": "ok", "does not hold": "bad", "partly": "mid", "not tested": "mid"}[txt]
-                cls = f' class="{cls}"'
+            if txt in _VERDICT_CSS:
+                cls = f' class="{_VERDICT_CSS[txt]}"'
             cells.append(f"<td{cls}>{txt}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     cap = f"<caption>{html.escape(t.title)}</caption>"
@@ -169,7 +176,8 @@ table{border-collapse:collapse;margin:1em 0;font-size:.9em}
 caption{font-weight:600;text-align:left;padding:.3em 0}
 th,td{border:1px solid #bbb;padding:.25em .5em;text-align:right}th{background:#eee}
 td:first-child,th:first-child{text-align:left}td.ok{background:#d9f2d9}td.bad{background:#f7d4d4}
-td.mid{background:#f5ecc8}figure{margin:1em 0}img{max-width:100%}figcaption{font-size:.9em;color:#444}
+td.mid{background:#f5ecc8}td.nt{background:#e4e4f4}
+figure{margin:1em 0}img{max-width:100%}figcaption{font-size:.9em;color:#444}
 p.note,p.files{font-size:.85em;color:#555}pre{background:#f4f4f4;padding:.5em;overflow:auto}"""
 
 
@@ -243,3 +251,47 @@ def write_report(report: Report, out: Path) -> dict[str, Path]:
 def section_rows(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> list[dict[str, Any]]:
     """Keep only ``columns`` of each row, in order (helper for the studies)."""
     return [{c: r.get(c) for c in columns} for r in rows]
+
+
+#: the claims table: displayed columns, then the data-only ones (tables/claims.csv and .json have all)
+CLAIMS_COLUMNS = ["claim", "paper ref", "paper says", "params", "reading", "ours", "ci_low", "ci_high", "unit",
+                  "verdict", "testable_if"]
+CLAIMS_DATA_COLUMNS = ["comparison", "n", "method"]
+
+
+def claims_section(claims: Sequence[Mapping[str, Any]]) -> Section:
+    """The report's claims table with the paragraph that explains how its verdicts are reached."""
+    from . import stats
+
+    counts = {v: sum(r.get("verdict") == v for r in claims) for v in stats.VERDICTS}
+    return Section(
+        "Claims of the paper: do they hold in simulation?",
+        [
+            "Each claim of the paper, our measurement and the verdict, per parameter set: "
+            + ", ".join(f"{n} {v}" for v, n in counts.items()) + ". The verdicts come from this run's trials; "
+            "nothing was tuned toward the paper's numbers (the PID tuning minimises tracking RMSE on training "
+            "seeds only).",
+            "How a verdict is reached. Every controller and condition of a study runs on the same seeds (common "
+            "random numbers), so a claim compares the per-seed differences: ci_low and ci_high are the "
+            f"{stats.LEVEL:.0%} paired t interval of the mean difference (first named minus second, in the row's "
+            "unit). The t interval is exact for normal differences and needs no resampling; a bootstrap "
+            f"under-covers at the few seeds of a quick run. Below {stats.MIN_N} seeds there is no interval and the "
+            "verdict is inconclusive; differences with zero variance give a zero-width interval. The comparison is "
+            "better (the interval is wholly on the claimed side of 0), worse (wholly on the other side) or "
+            "indistinguishable (it covers 0). A claim does not hold when the whole interval lies within ± a resolution "
+            "(2 % of the reference value unless the row names another: no effect worth the name, even where the "
+            "interval excludes 0) or when worse; it holds when better; otherwise it is inconclusive (more seeds "
+            "would decide it). A claim over "
+            "a family ('in every row', 'monotonically': consecutive rows) tests each member at the Bonferroni level "
+            "and shows the weakest member's interval. A claim about the effect of a plant factor (drag, mass) is "
+            "not testable when the whole range of the factor moves the result by less than the resolution: the "
+            "model barely responds, so it can neither confirm nor refute the claim; such rows, and claims that "
+            "need what this simulation does not model, say in 'testable_if' what would make them testable. "
+            "Proportions (every seed converges) use the exact Clopper-Pearson interval, the ARPI ratio a seeded "
+            "paired bootstrap. Where a reading of the paper, or a choice made after seeing a result, moves a "
+            "verdict, both readings have a row ('reading').",
+        ],
+        tables=[Table("claims", "Claims table", list(CLAIMS_COLUMNS), list(claims),
+                      "ci_low/ci_high: interval of the compared difference in the row's unit (empty where none "
+                      "applies).", {"ci_low": ".3g", "ci_high": ".3g"}, list(CLAIMS_DATA_COLUMNS))],
+    )

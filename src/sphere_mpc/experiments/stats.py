@@ -65,8 +65,9 @@ class Interval:
         return INDISTINGUISHABLE
 
     def within(self, margin: float) -> bool:
-        """The whole interval inside (-margin, +margin): the difference is below the resolution."""
-        return self.defined and -margin < self.low and self.high < margin
+        """The whole interval inside [-margin, +margin]: the difference is below the resolution (with margin 0:
+        a zero-width interval at 0, i.e. identical samples)."""
+        return self.defined and -margin <= self.low and self.high <= margin
 
 
 def _pairs(a: Sequence[float], b: Sequence[float] | None) -> np.ndarray:
@@ -129,15 +130,16 @@ def family_level(k: int, level: float = LEVEL) -> float:
 
 
 def claim_verdict(iv: Interval, margin: float) -> str:
-    """Verdict of "A is better than B" from the interval of the favourable difference: holds when better; does
-    not hold when worse, or when the whole interval is within +-``margin`` (no effect worth the name);
-    inconclusive otherwise (no interval, or an interval that covers 0 and reaches beyond the margin)."""
+    """Verdict of "A is better than B" from the interval of the favourable difference: does not hold when the
+    whole interval is within +-``margin`` (no effect worth the name, even if it excludes 0) or when worse; holds
+    when better; inconclusive otherwise (no interval, or an interval that covers 0 and reaches beyond the
+    margin: more seeds would decide it)."""
     out = iv.outcome()
-    if out == BETTER:
-        return HOLDS
-    if out == WORSE or (out == INDISTINGUISHABLE and iv.within(margin)):
+    if out is None:
+        return INCONCLUSIVE
+    if iv.within(margin) or out == WORSE:
         return DOES_NOT_HOLD
-    return INCONCLUSIVE
+    return HOLDS if out == BETTER else INCONCLUSIVE
 
 
 def clopper_pearson(k: int, n: int, level: float = LEVEL) -> tuple[float, float]:

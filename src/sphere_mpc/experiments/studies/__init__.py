@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .arpi import ARPI_DEFINITION, ArpiStudy
+from .collision import CollisionStudy
 from .common import (
     MATERIAL_FRACTION,
     MPC_PID,
@@ -39,30 +40,36 @@ from .common import (
 )
 from .delay import DelayStudy
 from .disturbance import DisturbanceStudy
+from .loss import LossStudy
 from .paper_values import PAPER_ARPI, PAPER_FIG9_OVERSHOOT_BOUND_DEG, PAPER_TABLE4
 from .step import StepStudy
 from .table4 import TABLE4_ROWS, Table4Study
+from .untestable import untestable_rows
 from .voltage import VoltageStudy
 
 __all__ = [
     "ARPI_DEFINITION", "MATERIAL_FRACTION", "MPC_PID", "PAPER_ARPI", "PAPER_FIG9_OVERSHOOT_BOUND_DEG",
     "PAPER_TABLE4", "PID", "SEED_ARPI", "SEED_SINGLE", "SEED_TABLE4", "SIM_OVERRIDES", "TABLE4_ROWS",
-    "TUNED_LABEL", "ArpiStudy", "Context", "ControllerSpec", "DelayStudy", "DisturbanceStudy", "StepStudy",
+    "TUNED_LABEL", "ArpiStudy", "CollisionStudy", "Context", "ControllerSpec", "DelayStudy", "DisturbanceStudy",
+    "LossStudy",
+    "StepStudy",
     "Study", "StudyConfig", "Table4Study", "VoltageStudy", "claims_rows", "make_config", "make_trial", "mean_sd",
     "merge", "num",
 ]
 
 #: the order of the claims table within each parameter set
-CLAIMS_ORDER = ("table4", "step", "disturbance", "delay", "arpi", "voltage")
+CLAIMS_ORDER = ("table4", "step", "disturbance", "collision", "delay", "loss", "arpi", "voltage")
 
 
 def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, Any]]:
     """One row per (claim, parameter set): each study's :meth:`~.common.Study.claims`, sets in their order and
-    within a set the studies in :data:`CLAIMS_ORDER`."""
+    within a set the studies in :data:`CLAIMS_ORDER` (a study not named there has its rows last), then the claims
+    no study can test (:mod:`.untestable`)."""
     rows: list[dict[str, Any]] = []
-    for set_name, studies in per_set.items():
-        for name in CLAIMS_ORDER:
-            study = studies.get(name)
-            if study is not None:
-                rows += study.claims(set_name)
+    for i, (set_name, studies) in enumerate(per_set.items()):
+        names = [n for n in CLAIMS_ORDER if n in studies] + [n for n in studies if n not in CLAIMS_ORDER]
+        for name in names:
+            rows += studies[name].claims(set_name)
+        if i == 0:  # claims no study can test: once, on the main set
+            rows += untestable_rows(set_name)
     return rows

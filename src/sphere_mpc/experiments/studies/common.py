@@ -74,8 +74,8 @@ class StudyConfig:
     tune_seed: int = 7
     #: seeds of the single-scenario studies (step, delay, disturbance and the claims' own studies): the first
     #: one is drawn in the figures, all of them give the paired intervals of the claims
-    claim_seeds: int = 10
-    collision_rate_deg_s: float = 600.0  # Fig. 14: a collision that turns the attitude by about 30 deg
+    claim_seeds: int = 20
+    collision_rate_deg_s: float = 240.0  # Fig. 14: a collision that turns the attitude by about 30 deg
     collision_s: float = 5.0
     loss_rates: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
 
@@ -98,7 +98,7 @@ def make_config(quick: bool, trials: int | None = None) -> StudyConfig:
             voltage_soc_initial=0.2,
             tune_budget=8,
             tune_seeds=(1, 2),
-            claim_seeds=3,
+            claim_seeds=6,
             collision_s=3.0,
             loss_rates=(0.0, 0.3),
         )
@@ -300,8 +300,8 @@ def paired_claim(claim: str, ref: str, paper: str, set_name: str, *, a: Sequence
     """The row of "A is better than B" from per-seed values ``a`` and ``b`` (same seeds, same order).
 
     The interval is of mean(a - b) in ``unit``; better means lower when ``lower_is_better``. The verdict
-    (:func:`~..stats.claim_verdict`): holds when better, does not hold when worse or when the interval lies within
-    +-``margin`` (default :data:`MATERIAL_FRACTION` of |mean(b)|), inconclusive otherwise."""
+    (:func:`~..stats.claim_verdict`): does not hold when the interval lies within +-``margin`` (the resolution,
+    default :data:`MATERIAL_FRACTION` of |mean(b)|) or when worse, holds when better, inconclusive otherwise."""
     iv = stats.mean_interval(a, b, level)
     sign = -1.0 if lower_is_better else 1.0
     fav = stats.Interval(sign * iv.mean, *sorted((sign * iv.low, sign * iv.high)), iv.n, iv.level)
@@ -310,6 +310,8 @@ def paired_claim(claim: str, ref: str, paper: str, set_name: str, *, a: Sequence
         margin = MATERIAL_FRACTION * abs(mb) if math.isfinite(mb) else 0.0
     verdict = stats.claim_verdict(fav, margin)
     comp = fav.outcome() or "no interval"
+    if fav.within(margin):
+        comp += ", within the resolution"
     ma, mb = mean_sd(a)[0], mean_sd(b)[0]
     ours = (f"{what + ': ' if what else ''}{a_label} {_fmt(ma, spec)} vs {b_label} {_fmt(mb, spec)} {unit}; "
             f"{a_label} minus {b_label} {_iv_text(iv, unit, spec)}: {comp} (margin ±{_fmt(margin, '.3g')} {unit})")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from ...params import Params
@@ -58,7 +59,12 @@ class DisturbanceStudy(Study):
         k = self.ctx.cfg.claim_seeds
         for j, s in enumerate(self.specs):
             rs = results[j * k : (j + 1) * k]
-            self.numbers[f"{s.label} seeds"] = {c: [num(r, c) for r in rs] for c in cols[1:]}
+            vals = {c: [num(r, c) for r in rs] for c in cols[1:]}
+            # a run that never comes back into the band counts with the rest of its flight (a lower bound)
+            rest_s = self.ctx.cfg.disturbance_s - self.scenario()["disturbance_time_s"]
+            vals["recovery_time_s"] = [rest_s if (r or {}).get("ok", False) and math.isnan(x) else x
+                                       for r, x in zip(rs, vals["recovery_time_s"], strict=True)]
+            self.numbers[f"{s.label} seeds"] = vals
         results = results[::k]  # table and figure: the first seed
         rows = []
         for s, r in zip(self.specs, results, strict=True):
@@ -129,5 +135,7 @@ class DisturbanceStudy(Study):
                                      what="peak deviation"))
             rows.append(paired_claim(f"{claim} (recovery time into ±1°)", ref, "yes", set_name,
                                      a=m["recovery_time_s"], b=other["recovery_time_s"], a_label=labels[0],
-                                     b_label=labels[1], unit="s", what="recovery time"))
+                                     b_label=labels[1], unit="s",
+                                     what="recovery time (a run that never recovers counts with the rest of the "
+                                          "flight)"))
         return rows

@@ -15,10 +15,10 @@ from .common import (
     ControllerSpec,
     Study,
     _color,
-    _fmt,
     _plt,
     _series,
     make_trial,
+    mean_sd,
     num,
     paired_claim,
 )
@@ -58,8 +58,9 @@ class VoltageStudy(Study):
 
     def trials(self) -> list[Trial]:
         return [
-            make_trial(self.name, "sag", self.params, s, self.scenario(), SEED_SINGLE, series=True)
+            make_trial(self.name, "sag", self.params, s, self.scenario(), SEED_SINGLE + i, series=i == 0)
             for s in self.specs
+            for i in range(self.ctx.cfg.claim_seeds)
         ]
 
     def summary(self, results: list[dict[str, Any]]) -> Section:
@@ -72,15 +73,19 @@ class VoltageStudy(Study):
             "voltage_start_v",
             "voltage_end_v",
         ]
-        rows = [
-            {"controller": s.label, **{k: num(r, k) for k in cols[1:]}}
-            for s, r in zip(self.specs, results, strict=True)
-        ]
-        self.numbers = {r["controller"]: r for r in rows}
+        k = c.claim_seeds
+        rows = []
+        for j, s in enumerate(self.specs):
+            rs = results[j * k : (j + 1) * k]
+            vals = {m: [num(r, m) for r in rs] for m in cols[1:]}
+            self.numbers[s.label] = vals
+            rows.append({"controller": s.label, **{m: mean_sd(v)[0] for m, v in vals.items()}})
+        results = results[::k]  # the figure draws the first seed
         sec = Section(
             f"{self.title} [{self.params.name}]",
             [
-                f"A {c.voltage_s:g} s tracking flight (roll steps within ±10°) starting at state of charge "
+                f"Means over {c.claim_seeds} seeds. A {c.voltage_s:g} s tracking flight (roll steps within ±10°) "
+                "starting at state of charge "
                 f"{c.voltage_soc_initial:g}: the pack's terminal voltage sags under load. With "
                 "compensation the "
                 "flight controller maps rotor speed to ESC duty through eq. 12 with the measured "
@@ -132,10 +137,9 @@ class VoltageStudy(Study):
         nm = self.numbers
         for base in ("PID", "MPC-PID"):
             on, off = nm.get(f"{base}, compensation on"), nm.get(f"{base}, compensation off")
-            if on and off:  # one (long) flight per variant: n = 1 gives no interval, so the row is inconclusive
+            if on and off:
                 rows.append(paired_claim(
                     f"Voltage compensation keeps the flight steadier as the battery sags ({base})", "III, eq. 12",
-                    "yes (design claim)", set_name, a=[on["altitude_drift_m"]], b=[off["altitude_drift_m"]],
-                    a_label="on", b_label="off", unit="m", spec=".3f",
-                    what=f"altitude drift (RMSE {_fmt(on['rmse_deg'])}° on vs {_fmt(off['rmse_deg'])}° off)"))
+                    "yes (design claim)", set_name, a=on["altitude_drift_m"], b=off["altitude_drift_m"],
+                    a_label="on", b_label="off", unit="m", spec=".3f", what="altitude drift"))
         return rows
