@@ -28,7 +28,8 @@ from sphere_mpc.experiments.runner import (
 from sphere_mpc.experiments.studies import PAPER_TABLE4, TABLE4_ROWS, StudyConfig
 
 TINY = StudyConfig(quick=True, table4_trials=2, arpi_trials=2, tracking_s=2.0, step_s=1.2, disturbance_s=1.5,
-                   voltage_s=2.0, delay_steps=(0, 5), tune_budget=2, tune_batch=2, tune_seeds=(1,))
+                   voltage_s=2.0, delay_steps=(0, 5), tune_budget=2, tune_batch=2, tune_seeds=(1,), claim_seeds=3,
+                   collision_s=2.0, loss_rates=(0.0, 0.3))
 
 
 def _tables(d: Path) -> dict[str, bytes]:
@@ -65,7 +66,13 @@ def test_report_has_every_figure_table_and_claims(tiny_run):
     assert (out / "tables" / "table4_model_uncertainty_paper-table2.csv").exists()
     claims = json.loads((out / "tables" / "claims.json").read_text())["rows"]
     assert {c["params"] for c in claims} == {"paper-corrected", "paper-table2"}
-    assert all(c["verdict"] in ("holds", "does not hold", "not tested") for c in claims)
+    assert all(c["verdict"] in ("holds", "does not hold", "inconclusive", "not testable") for c in claims)
+    assert all({"ci_low", "ci_high", "reading", "testable_if"} <= c.keys() for c in claims)
+    for c in claims:  # an interval is ordered and in the row's unit; a not-testable row says what would fix it
+        if c["ci_low"] is not None:
+            assert c["ci_low"] <= c["ci_high"], c["claim"]
+        if c["verdict"] == "not testable":
+            assert c["testable_if"], c["claim"]
     m = json.loads((out / "manifest.json").read_text())
     assert m["version"] and "paper-table2" in m["params"] and m["trials"]["computed"] == outcome.stats.computed
     assert m["study_config"]["table4_trials"] == 2 and m["wall_time_s"] > 0

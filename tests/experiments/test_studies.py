@@ -25,7 +25,7 @@ class _Stub(Study):
         self.tag = tag
 
     def claims(self, set_name: str) -> list[dict]:
-        return [{"claim": f"{self.tag} {i}", "params": set_name} for i in range(2)]
+        return [{"claim": f"{self.tag} {i}", "params": set_name, "verdict": "holds"} for i in range(2)]
 
 
 def test_claims_rows_take_sets_in_order_and_studies_in_the_claims_order():
@@ -35,11 +35,15 @@ def test_claims_rows_take_sets_in_order_and_studies_in_the_claims_order():
         "a": {n: _Stub(ctx, n) for n in ("voltage", "arpi", "step", "table4", "delay", "disturbance")},
         "b": {n: _Stub(ctx, n) for n in ("step", "table4")},
     }
-    got = [(r["params"], r["claim"]) for r in claims_rows(per_set)]
-    want = [("a", f"{n} {i}") for n in ("table4", "step", "disturbance", "delay", "arpi", "voltage")
+    per_set["a"]["extra"] = _Stub(ctx, "extra")  # a study the order does not name: its rows come last
+    rows = claims_rows(per_set)
+    got = [(r["params"], r["claim"]) for r in rows if r["verdict"] != "not testable"]
+    want = [("a", f"{n} {i}") for n in ("table4", "step", "disturbance", "delay", "arpi", "voltage", "extra")
             for i in range(2)]
     want += [("b", f"{n} {i}") for n in ("table4", "step") for i in range(2)]
     assert got == want
+    untestable = [r for r in rows if r["verdict"] == "not testable"]  # once, on the main set, each with its fix
+    assert untestable and all(r["params"] == "a" and r["testable_if"] for r in untestable)
 
 
 def test_variant_specs_say_by_field_what_they_switch_off():

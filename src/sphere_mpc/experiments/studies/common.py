@@ -75,7 +75,7 @@ class StudyConfig:
     #: seeds of the single-scenario studies (step, delay, disturbance and the claims' own studies): the first
     #: one is drawn in the figures, all of them give the paired intervals of the claims
     claim_seeds: int = 20
-    collision_rate_deg_s: float = 240.0  # Fig. 14: a collision that turns the attitude by about 30 deg
+    collision_rate_deg_s: float = 260.0  # Fig. 14: turns the attitude by 30 deg (measured, MPC-PID, paper-corrected)
     collision_s: float = 5.0
     loss_rates: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
 
@@ -325,7 +325,8 @@ def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
                  what: str = "") -> dict[str, Any]:
     """"A is better than B in every condition": one paired comparison per condition (``pairs``: condition ->
     (a, b)) at the Bonferroni level; holds when every one holds, does not hold when any does not, else
-    inconclusive. The interval shown is the condition's whose favourable bound is weakest."""
+    inconclusive. The interval shown is, among the conditions that decide the verdict, the one whose favourable
+    bound is weakest."""
     level = stats.family_level(len(pairs))
     sub = {c: paired_claim(claim, ref, paper, set_name, a=a, b=b, a_label="a", b_label="b", unit=unit,
                            lower_is_better=lower_is_better, level=level, spec=spec)
@@ -344,7 +345,8 @@ def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
             return math.inf
         return bound if lower_is_better else -bound
 
-    worst = max(sub, key=lambda c: weakness(sub[c])) if sub else None
+    deciding = [c for c in sub if sub[c]["verdict"] == verdict]  # the members that give the family its verdict
+    worst = max(deciding, key=lambda c: weakness(sub[c])) if deciding else None
     parts = []
     for c, r in sub.items():
         lo, hi = r["ci_low"], r["ci_high"]
