@@ -219,6 +219,7 @@ def run_pipeline(
         "table4": [SEED_TABLE4, SEED_TABLE4 + cfg.table4_trials - 1],
         "arpi": [SEED_ARPI, SEED_ARPI + cfg.arpi_trials - 1],
         "single_trial_figures": SEED_SINGLE,
+        "claim_studies": [SEED_SINGLE, SEED_SINGLE + cfg.claim_seeds - 1],
         "tuning_training": list(cfg.tune_seeds),
         "optuna_sampler": cfg.tune_seed,
     }
