@@ -163,7 +163,8 @@ class CollisionStudy(Study):
             rows.append(paired_claim(
                 "Fig. 15: under input delay MPC-PID returns to the initial angle sooner than PID", "IV.C, Fig. 15",
                 "sooner", set_name, a=md["return_time_s"], b=pd["return_time_s"], a_label="MPC-PID",
-                b_label="PID", unit="s", what="return time (censored runs count with the rest of the flight)"))
+                b_label="PID", unit="s",
+                what="return time (a run that never returns counts with the rest of the flight)"))
             iv = stats.mean_interval(pd["return_time_s"], md["return_time_s"])
             lo_ok, hi_ok = FIG15_SOONER_S - FIG15_TOLERANCE_S, FIG15_SOONER_S + FIG15_TOLERANCE_S
             cens = int(sum(pd["censored"]) + sum(md["censored"]))
@@ -181,8 +182,9 @@ class CollisionStudy(Study):
                 f"PID minus MPC-PID return time {_fmt(iv.mean)} s, {iv.level:.0%} CI [{_fmt(iv.low)}, "
                 f"{_fmt(iv.high)}] s (n = {iv.n}; runs that never returned: PID {int(sum(pd['censored']))}/{k}, "
                 f"MPC-PID {int(sum(md['censored']))}/{k}, counted with the rest of the flight); holds when the "
-                f"interval lies within {lo_ok:g}-{hi_ok:g} s, fails when outside it; with runs that never returned "
-                "the difference is only bounded, so only a failure is decidable",
+                f"interval lies within {lo_ok:g}-{hi_ok:g} s, fails when outside it"
+                + ("; with runs that never returned the difference is only bounded, so only a failure is decidable"
+                   if cens else ""),
                 verdict=verdict, ci=(iv.low, iv.high), unit="s", n=iv.n, method=stats.METHOD,
                 reading=f"'about {FIG15_SOONER_S:g} s' read as {lo_ok:g}-{hi_ok:g} s"))
         return rows

@@ -76,7 +76,7 @@ class StudyConfig:
     #: one is drawn in the figures, all of them give the paired intervals of the claims
     claim_seeds: int = 20
     collision_rate_deg_s: float = 260.0  # Fig. 14: turns the attitude by 30 deg (measured, MPC-PID, paper-corrected)
-    collision_s: float = 5.0
+    collision_s: float = 8.0  # long enough for the slowest (PID under delay, ~4.3 s) to return: no censoring
     loss_rates: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
 
     def to_dict(self) -> dict[str, Any]:
@@ -99,7 +99,7 @@ def make_config(quick: bool, trials: int | None = None) -> StudyConfig:
             tune_budget=8,
             tune_seeds=(1, 2),
             claim_seeds=6,
-            collision_s=3.0,
+            collision_s=6.0,
             loss_rates=(0.0, 0.3),
         )
     else:
