@@ -62,3 +62,27 @@ def test_git_commit_tolerates_absence(tmp_path):
     assert git_commit(tmp_path) is None
     sha = git_commit()
     assert sha is None or re.fullmatch(r"[0-9a-f]{40}", sha)
+
+
+def test_claims_table_shows_interval_verdict_and_reading_and_keeps_the_rest_in_the_data(tmp_path):
+    from sphere_mpc.experiments.report import CLAIMS_DATA_COLUMNS, claims_section
+
+    row = {"claim": "A beats B", "paper ref": "Fig. 5", "paper says": "yes", "params": "p", "reading": "r1",
+           "ours": "x", "ci_low": -0.5, "ci_high": -0.25, "unit": "°", "verdict": "holds", "testable_if": "",
+           "comparison": "better", "n": 6, "method": "paired t"}
+    nt = {**row, "claim": "C", "verdict": "not testable", "ci_low": None, "ci_high": None, "testable_if": "a model"}
+    sec = claims_section([row, nt])
+    assert "1 holds" in sec.paragraphs[0] and "1 not testable" in sec.paragraphs[0]
+    assert "paired t interval" in sec.paragraphs[1]  # the method, in one paragraph
+    write_report(Report("t", [], [sec], {}), tmp_path)
+    html = (tmp_path / "report.html").read_text()
+    head = re.search(r'<table id="claims">.*?</thead>', html).group(0)
+    for col in ("reading", "ci_low", "ci_high", "verdict", "testable_if"):
+        assert f"<th>{col}</th>" in head
+    assert all(f"<th>{c}</th>" not in head for c in CLAIMS_DATA_COLUMNS)  # data only
+    assert '<td class="ok">holds</td>' in html and '<td class="nt">not testable</td>' in html
+    doc = json.loads((tmp_path / "tables" / "claims.json").read_text())
+    assert doc["rows"][0]["n"] == 6 and doc["rows"][0]["method"] == "paired t"
+    assert doc["rows"][1]["ci_low"] is None and doc["rows"][0]["ci_high"] == -0.25
+    with open(tmp_path / "tables" / "claims.csv") as fh:
+        assert list(csv.DictReader(fh))[0]["comparison"] == "better"
