@@ -126,3 +126,22 @@ def test_factor_claim_not_testable_when_the_factor_barely_moves_the_result():
     dip = factor_claim("rises", "r", "p", "s", levels={"0": base, "1": [x + 0.8 for x in base],
                                                        "2": [x + 0.5 for x in base]}, unit="°")
     assert dip["verdict"] == "does not hold"
+
+
+def test_a_verdict_the_resolution_rule_moves_gets_its_significance_only_twin():
+    from sphere_mpc.experiments.studies.common import expand_readings
+
+    a, b = [10.0, 10.1, 9.9, 10.05], [10.1, 10.2, 10.0, 10.16]  # 0.1 lower on every seed: significant, < 2 %
+    rows = expand_readings([paired_claim("A lower", "x", "yes", "s", a=a, b=b, a_label="A", b_label="B", unit="°")])
+    assert [r["verdict"] for r in rows] == ["does not hold", "holds"]
+    assert "resolution" in rows[0]["reading"] and "significance only" in rows[1]["reading"]
+    assert all(k in rows[1] for k in ("ci_low", "ci_high")) and not any(k.startswith("_") for r in rows for k in r)
+    big = expand_readings([paired_claim("A lower", "x", "yes", "s", a=a, b=[x + 1 for x in b], a_label="A",
+                                        b_label="B", unit="°")])
+    assert len(big) == 1 and big[0]["reading"] == "default"  # both rules agree: one row
+    # a factor the model barely responds to: not testable with the resolution, the steps' verdict without
+    base = [5.0, 6.0, 7.0, 5.5]
+    flat = expand_readings([factor_claim("rises", "r", "p", "s", levels={"0": base, "1": [x - 0.01 for x in base]},
+                                         unit="°")])
+    assert [r["verdict"] for r in flat] == ["not testable", "does not hold"]
+    assert flat[1]["testable_if"] == "" and flat[0]["testable_if"]

@@ -32,6 +32,7 @@ from .common import (
     ControllerSpec,
     Study,
     StudyConfig,
+    expand_readings,
     make_config,
     make_trial,
     mean_sd,
@@ -64,7 +65,8 @@ CLAIMS_ORDER = ("table4", "step", "disturbance", "collision", "delay", "loss", "
 def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, Any]]:
     """One row per (claim, parameter set): each study's :meth:`~.common.Study.claims`, sets in their order and
     within a set the studies in :data:`CLAIMS_ORDER` (a study not named there has its rows last), then the claims
-    no study can test (:mod:`.untestable`)."""
+    no study can test (:mod:`.untestable`); a row whose verdict differs without the resolution rule gets its
+    significance-only twin beside it (:func:`~.common.expand_readings`)."""
     rows: list[dict[str, Any]] = []
     for i, (set_name, studies) in enumerate(per_set.items()):
         names = [n for n in CLAIMS_ORDER if n in studies] + [n for n in studies if n not in CLAIMS_ORDER]
@@ -72,4 +74,4 @@ def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, An
             rows += studies[name].claims(set_name)
         if i == 0:  # claims no study can test: once, on the main set
             rows += untestable_rows(set_name)
-    return rows
+    return expand_readings(rows)

@@ -232,6 +232,37 @@ class Study:
 MATERIAL_FRACTION = 0.02
 
 DEFAULT_READING = "default"
+#: a row's verdict without the resolution rule (significance only): :func:`expand_readings` adds it as a second
+#: row where it differs. The resolution rule (a difference wholly within +-2 % is no effect) was made the
+#: default after seeing a 5 ms "improvement" in recovery time hold on significance alone, so both are shown.
+ALT_KEY = "_without_resolution"
+READING_RESOLUTION = "with the 2 % resolution (default)"
+READING_SIGNIFICANCE = "significance only (no resolution; the first rule, shown because it moves this verdict)"
+
+
+def expand_readings(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows with their significance-only twin where that reading gives another verdict (the helper key is
+    dropped from every row)."""
+    out = []
+    for r in rows:
+        r = dict(r)
+        alt = r.pop(ALT_KEY, None)
+        if alt and alt.get("verdict") != r.get("verdict"):
+            base = r.get("reading", DEFAULT_READING)
+            r["reading"] = f"{base}; {READING_RESOLUTION}"
+            out += [r, {**r, **alt, "reading": f"{base}; {READING_SIGNIFICANCE}"}]
+        else:
+            out.append(r)
+    return out
+
+
+def _combine(verdicts: Sequence[str]) -> str:
+    """A family's verdict: holds when every member holds, does not hold when any does not, else inconclusive."""
+    if verdicts and all(v == stats.HOLDS for v in verdicts):
+        return stats.HOLDS
+    if stats.DOES_NOT_HOLD in verdicts:
+        return stats.DOES_NOT_HOLD
+    return stats.INCONCLUSIVE
 
 
 def _clearly_less(a: float, b: float) -> bool:
@@ -315,8 +346,10 @@ def paired_claim(claim: str, ref: str, paper: str, set_name: str, *, a: Sequence
     ma, mb = mean_sd(a)[0], mean_sd(b)[0]
     ours = (f"{what + ': ' if what else ''}{a_label} {_fmt(ma, spec)} vs {b_label} {_fmt(mb, spec)} {unit}; "
             f"{a_label} minus {b_label} {_iv_text(iv, unit, spec)}: {comp} (margin ±{_fmt(margin, '.3g')} {unit})")
-    return claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=(iv.low, iv.high), unit=unit,
-                     reading=reading, comparison=comp, n=iv.n, method=stats.METHOD)
+    row = claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=(iv.low, iv.high), unit=unit,
+                    reading=reading, comparison=comp, n=iv.n, method=stats.METHOD)
+    row[ALT_KEY] = {"verdict": stats.claim_verdict(fav, 0.0)}
+    return row
 
 
 def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
@@ -331,13 +364,8 @@ def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
     sub = {c: paired_claim(claim, ref, paper, set_name, a=a, b=b, a_label="a", b_label="b", unit=unit,
                            lower_is_better=lower_is_better, level=level, spec=spec)
            for c, (a, b) in pairs.items()}
-    verdicts = [r["verdict"] for r in sub.values()]
-    if verdicts and all(v == stats.HOLDS for v in verdicts):
-        verdict = stats.HOLDS
-    elif stats.DOES_NOT_HOLD in verdicts:
-        verdict = stats.DOES_NOT_HOLD
-    else:
-        verdict = stats.INCONCLUSIVE
+    verdict = _combine([r["verdict"] for r in sub.values()])
+    alt = _combine([r[ALT_KEY]["verdict"] for r in sub.values()])
 
     def weakness(r: dict[str, Any]) -> float:  # the favourable end nearest to (or beyond) zero
         bound = r["ci_high"] if lower_is_better else r["ci_low"]
@@ -356,9 +384,13 @@ def family_claim(claim: str, ref: str, paper: str, set_name: str, *,
             + "; ".join(parts))
     w = sub[worst] if worst is not None else {"ci_low": None, "ci_high": None, "n": 0, "comparison": ""}
     ci = tuple(math.nan if x is None else x for x in (w["ci_low"], w["ci_high"]))
-    return claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=ci, unit=unit, reading=reading,
-                     comparison=f"weakest: {worst} {w['comparison']}" if worst else "", n=w["n"],
-                     method=stats.METHOD)
+    row = claim_row(claim, ref, paper, set_name, ours, verdict=verdict, ci=ci, unit=unit, reading=reading,
+                    comparison=f"weakest: {worst} {w['comparison']}" if worst else "", n=w["n"],
+                    method=stats.METHOD)
+    alt_deciding = [c for c in sub if sub[c][ALT_KEY]["verdict"] == alt]
+    aw = sub[max(alt_deciding, key=lambda c: weakness(sub[c]))] if alt_deciding else w
+    row[ALT_KEY] = {"verdict": alt, "ci_low": aw["ci_low"], "ci_high": aw["ci_high"], "n": aw["n"]}
+    return row
 
 
 def factor_claim(claim: str, ref: str, paper: str, set_name: str, *, levels: Mapping[str, Sequence[float]],
@@ -374,19 +406,22 @@ def factor_claim(claim: str, ref: str, paper: str, set_name: str, *, levels: Map
     resolution = MATERIAL_FRACTION * abs(base) if math.isfinite(base) else 0.0
     whole = stats.mean_interval(levels[names[-1]], levels[names[0]])
     means = " -> ".join(f"{_fmt(mean_sd(levels[c])[0], spec)}" for c in names)
-    if whole.within(resolution):
-        ours = (f"{' -> '.join(names)}: {means} {unit}; {names[-1]} minus {names[0]} {_iv_text(whole, unit, spec)}, "
-                f"within the resolution ±{_fmt(resolution, '.3g')} {unit}")
-        return claim_row(claim, ref, paper, set_name, ours, verdict=stats.NOT_TESTABLE, ci=(whole.low, whole.high),
-                         unit=unit, reading=reading, comparison=stats.INDISTINGUISHABLE, n=whole.n,
-                         method=stats.METHOD,
-                         testable_if=f"a plant in which {factor} moves the measured quantity by more than "
-                                     f"{MATERIAL_FRACTION:.0%} (e.g. a translational-rotational coupling of drag, "
-                                     "or a flight with larger speeds)")
     steps = {f"{names[i]} -> {names[i + 1]}": (levels[names[i + 1]], levels[names[i]]) for i in range(len(names) - 1)}
     row = family_claim(claim, ref, paper, set_name, pairs=steps, unit=unit, lower_is_better=not rises,
                        reading=reading, spec=spec)
     row["ours"] = f"{' -> '.join(names)}: {means} {unit}; consecutive steps: " + row["ours"].split(": ", 1)[1]
+    if whole.within(resolution):  # the significance-only reading has no "not testable": it keeps the steps' verdict
+        ours = (f"{' -> '.join(names)}: {means} {unit}; {names[-1]} minus {names[0]} {_iv_text(whole, unit, spec)}, "
+                f"within the resolution ±{_fmt(resolution, '.3g')} {unit}")
+        nt = claim_row(claim, ref, paper, set_name, ours, verdict=stats.NOT_TESTABLE, ci=(whole.low, whole.high),
+                       unit=unit, reading=reading, comparison=stats.INDISTINGUISHABLE, n=whole.n,
+                       method=stats.METHOD,
+                       testable_if=f"a plant in which {factor} moves the measured quantity by more than "
+                                   f"{MATERIAL_FRACTION:.0%} (e.g. a translational-rotational coupling of drag, "
+                                   "or a flight with larger speeds)")
+        alt = row[ALT_KEY]
+        nt[ALT_KEY] = {**alt, "ours": row["ours"], "testable_if": "", "comparison": row["comparison"]}
+        return nt
     return row
 
 
