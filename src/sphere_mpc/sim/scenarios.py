@@ -4,10 +4,18 @@ Kinds:
 
 ``hover``        hold level at ``z_ref_m``;
 ``step``         an attitude step of ``angle_deg`` on ``axis`` at ``step_time_s``;
-``tracking``     a seeded random sequence of attitude steps on ``axis`` (targets uniform in
-                 +-``angle_deg``, held ``tracking_hold_s`` each): the trials behind Table IV;
+``tracking``     Table IV's trajectory on ``axis``: ``tracking_profile = "fixed"`` (default) is one fixed profile
+                 of 10-15 deg steps, holds and ramps (:data:`FIXED_TRACKING_PROFILE`, as the paper's Figs. 12
+                 and 17), the same in every trial; ``"random-steps"`` a seeded random sequence of steps (targets
+                 uniform in +-``angle_deg``, held ``tracking_hold_s`` each, the profile of issue 9);
 ``disturbance``  hold level; at ``disturbance_time_s`` a collision makes the ``axis`` body rate jump by
                  ``disturbance_rate_deg_s`` (paper Figs. 6-7, 13).
+
+Any kind may carry its own commanded-axis reference, ``reference`` (:class:`Reference`; TOML table
+``[scenario.reference]``): ``segments`` (hold / ramp / sine pieces) or ``t_s`` + ``angle_deg`` samples
+(linearly interpolated); it replaces the kind's built-in reference. ``initial_attitude_sd_deg`` and
+``initial_rate_sd_deg_s`` draw a small initial attitude / body-rate offset from the seed (Table IV's trials
+vary it; 0 = start level at rest).
 """
 
 from __future__ import annotations
@@ -22,6 +30,177 @@ from .vehicle import Disturbance, Wind
 
 KINDS = ("hover", "step", "tracking", "disturbance")
 AXES = ("roll", "pitch", "yaw")
+TRACKING_PROFILES = ("fixed", "random-steps")
+SEGMENT_KINDS = ("hold", "ramp", "sine")
+_MAX_ANGLE_DEG = 80.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One piece of a reference, ``duration_s`` long, starting where the previous piece ends.
+
+    ``hold``: ``angle_deg`` (a step when it differs from the previous end); ``ramp``: linear from the previous
+    end to ``angle_deg``; ``sine``: ``angle_deg + amplitude_deg sin(2 pi frequency_hz tau + phase_deg)``,
+    ``tau`` the time since the piece began.
+    """
+
+    kind: str
+    duration_s: float
+    angle_deg: float = 0.0
+    amplitude_deg: float = 0.0
+    frequency_hz: float = 0.0
+    phase_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in SEGMENT_KINDS:
+            raise ConfigError(f"unknown reference segment kind '{self.kind}' (known: {', '.join(SEGMENT_KINDS)})")
+        for name in ("duration_s", "angle_deg", "amplitude_deg", "frequency_hz", "phase_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"reference segment {name} must be a finite number, got {v!r}")
+        if self.duration_s <= 0:
+            raise ConfigError(f"reference segment duration_s must be > 0, got {self.duration_s}")
+        if self.frequency_hz < 0:
+            raise ConfigError(f"reference segment frequency_hz must be >= 0, got {self.frequency_hz}")
+        peak = abs(self.angle_deg) + (abs(self.amplitude_deg) if self.kind == "sine" else 0.0)
+        if peak > _MAX_ANGLE_DEG:
+            raise ConfigError(f"reference segment reaches {peak:g} deg, beyond +-{_MAX_ANGLE_DEG:g} deg")
+
+    def to_dict(self) -> dict:
+        out = {"kind": self.kind, "duration_s": float(self.duration_s), "angle_deg": float(self.angle_deg)}
+        if self.kind == "sine":
+            out.update(amplitude_deg=float(self.amplitude_deg), frequency_hz=float(self.frequency_hz),
+                       phase_deg=float(self.phase_deg))
+        return out
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The commanded axis's reference angle as a function of time: ``segments`` or samples (``t_s``,
+    ``angle_deg``: strictly increasing times, linear interpolation, held before the first and after the last
+    sample). Segments start at t = 0 from level (0 deg); after the last one the reference holds its end value,
+    or the whole sequence repeats (``repeat``)."""
+
+    segments: tuple[Segment, ...] = ()
+    t_s: tuple[float, ...] = ()
+    angle_deg: tuple[float, ...] = ()
+    repeat: bool = False
+
+    def __post_init__(self) -> None:
+        if bool(self.segments) == bool(self.t_s or self.angle_deg):
+            raise ConfigError("scenario reference needs either segments or samples (t_s and angle_deg), not both")
+        if not isinstance(self.repeat, bool):
+            raise ConfigError(f"scenario reference repeat must be true or false, got {self.repeat!r}")
+        if self.segments:
+            self._compile_segments()
+            return
+        t = np.asarray(self.t_s, dtype=float)
+        a = np.asarray(self.angle_deg, dtype=float)
+        if t.shape != a.shape or t.ndim != 1 or t.size == 0:
+            raise ConfigError("scenario reference t_s and angle_deg must be arrays of the same length >= 1")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(a))):
+            raise ConfigError("scenario reference samples must be finite numbers")
+        if t[0] < 0 or np.any(np.diff(t) <= 0):
+            raise ConfigError("scenario reference t_s must start at >= 0 s and increase strictly")
+        if np.max(np.abs(a)) > _MAX_ANGLE_DEG:
+            raise ConfigError(f"scenario reference angle reaches {np.max(np.abs(a)):g} deg, "
+                              f"beyond +-{_MAX_ANGLE_DEG:g} deg")
+        object.__setattr__(self, "_tab", (t, np.radians(a)))
+
+    def _compile_segments(self) -> None:
+        n = len(self.segments)
+        start, dur, a0, a1 = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        amp, w, ph, kind = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
+        t, prev = 0.0, 0.0
+        for i, sg in enumerate(self.segments):
+            start[i], dur[i], a0[i], a1[i] = t, sg.duration_s, prev, math.radians(sg.angle_deg)
+            amp[i], w[i], ph[i] = math.radians(sg.amplitude_deg), 2 * math.pi * sg.frequency_hz, math.radians(
+                sg.phase_deg)
+            kind[i] = SEGMENT_KINDS.index(sg.kind)
+            t += sg.duration_s
+            prev = a1[i] + (amp[i] * math.sin(w[i] * dur[i] + ph[i]) if sg.kind == "sine" else 0.0)
+        object.__setattr__(self, "_seg", (start, dur, a0, a1, amp, w, ph, kind, t, prev))
+
+    @property
+    def total_s(self) -> float:
+        return float(self._seg[8]) if self.segments else float(self.t_s[-1])
+
+    def angle_rad(self, t_s: np.ndarray) -> np.ndarray:
+        """Reference angle (rad) at the times ``t_s`` (any shape)."""
+        t = np.asarray(t_s, dtype=float)
+        if not self.segments:
+            tt, aa = self._tab
+            return np.interp(t, tt, aa)
+        start, dur, a0, a1, amp, w, ph, kind, total, end = self._seg
+        if self.repeat:
+            t = np.mod(t, total)
+        i = np.clip(np.searchsorted(start, t, side="right") - 1, 0, start.size - 1)
+        tau = np.clip(t - start[i], 0.0, dur[i])
+        k = kind[i]
+        val = np.where(k == 0, a1[i], np.where(k == 1, a0[i] + (a1[i] - a0[i]) * (tau / dur[i]),
+                                                a1[i] + amp[i] * np.sin(w[i] * tau + ph[i])))
+        return np.where(t >= total, end, val)
+
+    def steps(self, until_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(times s, target angles rad) of the steps (a hold that starts away from the previous end)."""
+        if not self.segments:
+            return np.zeros(0), np.zeros(0)
+        start, _, a0, a1, *_rest = self._seg
+        total = self._seg[8]
+        is_step = np.array([sg.kind == "hold" for sg in self.segments]) & (np.abs(a1 - a0) > 1e-12)
+        times, vals = start[is_step], a1[is_step]
+        if self.repeat and times.size:
+            reps = int(math.ceil(until_s / total))
+            times = np.concatenate([times + r * total for r in range(reps)])
+            vals = np.tile(vals, reps)
+        keep = times < until_s
+        return times[keep], vals[keep]
+
+    def to_dict(self) -> dict:
+        if self.segments:
+            return {"repeat": self.repeat, "segments": [sg.to_dict() for sg in self.segments]}
+        return {"repeat": self.repeat, "t_s": [float(v) for v in self.t_s],
+                "angle_deg": [float(v) for v in self.angle_deg]}
+
+    @classmethod
+    def from_dict(cls, data) -> Reference:
+        if not isinstance(data, dict):
+            raise ConfigError(f"scenario reference must be a table, got {data!r}")
+        unknown = set(data) - {"segments", "t_s", "angle_deg", "repeat"}
+        if unknown:
+            raise ConfigError(f"unknown scenario reference key(s): {', '.join(sorted(unknown))}")
+        segs = data.get("segments", [])
+        if not isinstance(segs, list) or not all(isinstance(d, dict) for d in segs):
+            raise ConfigError("scenario reference segments must be an array of tables")
+        names = {f.name for f in fields(Segment)}
+        out = []
+        for d in segs:
+            bad = set(d) - names
+            if bad:
+                raise ConfigError(f"unknown reference segment key(s): {', '.join(sorted(bad))}")
+            if "kind" not in d or "duration_s" not in d:
+                raise ConfigError("every reference segment needs kind and duration_s")
+            out.append(Segment(**d))
+        for k in ("t_s", "angle_deg"):
+            v = data.get(k, [])
+            if not isinstance(v, list) or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+                raise ConfigError(f"scenario reference {k} must be an array of numbers")
+        return cls(segments=tuple(out), t_s=tuple(float(x) for x in data.get("t_s", [])),
+                   angle_deg=tuple(float(x) for x in data.get("angle_deg", [])), repeat=data.get("repeat", False))
+
+
+#: Table IV's default trajectory (``tracking_profile = "fixed"``): 10-15 deg steps, holds and ramps over 12 s,
+#: repeated; the same in every trial (the paper's Figs. 12 and 17 show 10-15 deg targets)
+FIXED_TRACKING_PROFILE = Reference(segments=(
+    Segment("hold", 0.5, 0.0),
+    Segment("hold", 2.5, 15.0),
+    Segment("ramp", 1.0, -10.0),
+    Segment("hold", 2.0, -10.0),
+    Segment("hold", 2.5, 10.0),
+    Segment("ramp", 1.5, -15.0),
+    Segment("hold", 1.5, -15.0),
+    Segment("ramp", 0.5, 0.0),
+), repeat=True)
 
 
 @dataclass(frozen=True)
@@ -38,6 +217,10 @@ class Scenario:
     mass_scale: float = 1.0  # plant only (Table IV)
     drag_scale: float = 1.0  # plant only (Table IV)
     tracking_hold_s: tuple[float, float] = (1.0, 2.0)
+    tracking_profile: str = "fixed"
+    reference: Reference | None = None  # the commanded axis's own reference (replaces the kind's)
+    initial_attitude_sd_deg: float = 0.0  # seeded initial roll / pitch / yaw offset, SD per axis
+    initial_rate_sd_deg_s: float = 0.0  # seeded initial body-rate offset, SD per axis
     disturbance_time_s: float = 1.0
     disturbance_rate_deg_s: float = 120.0
     battery_soc_initial: float | None = None  # None: as in the params
@@ -72,6 +255,31 @@ class Scenario:
             raise ConfigError("tracking_hold_s must be (min, max) with 0 < min <= max")
         if self.battery_soc_initial is not None and not 0 <= self.battery_soc_initial <= 1:
             raise ConfigError("battery_soc_initial must be in [0, 1]")
+        if self.tracking_profile not in TRACKING_PROFILES:
+            raise ConfigError(f"unknown tracking_profile '{self.tracking_profile}' "
+                              f"(known: {', '.join(TRACKING_PROFILES)})")
+        if self.reference is not None and not isinstance(self.reference, Reference):
+            raise ConfigError("scenario reference must be a sim.scenarios.Reference")
+        for name, cap in (("initial_attitude_sd_deg", 10.0), ("initial_rate_sd_deg_s", 60.0)):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 <= v <= cap):
+                raise ConfigError(f"{name} must be in [0, {cap:g}], got {v}")
+
+    def angle_reference(self) -> Reference | None:
+        """The commanded axis's reference as a :class:`Reference`, or None where it is the held step schedule."""
+        if self.reference is not None:
+            return self.reference
+        if self.kind == "tracking" and self.tracking_profile == "fixed":
+            return FIXED_TRACKING_PROFILE
+        return None
+
+    def initial_offsets(self) -> tuple[np.ndarray, np.ndarray]:
+        """(attitude rad (3,), body rates rad/s (3,)): the seeded initial-state offset (zeros when the SDs are 0)."""
+        if self.initial_attitude_sd_deg == 0 and self.initial_rate_sd_deg_s == 0:
+            return np.zeros(3), np.zeros(3)
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0x1D17]))
+        z = rng.standard_normal(6)
+        return (np.radians(self.initial_attitude_sd_deg) * z[:3], np.radians(self.initial_rate_sd_deg_s) * z[3:])
 
     @property
     def axis_index(self) -> int:
@@ -88,6 +296,9 @@ class Scenario:
     def step_schedule(self) -> tuple[np.ndarray, np.ndarray]:
         """(switch times s, target angles rad) of the commanded axis; before the first switch: 0."""
         a = math.radians(self.angle_deg)
+        ref = self.angle_reference()
+        if ref is not None:
+            return ref.steps(self.duration_s)
         if self.kind == "step":
             return np.array([self.step_time_s]), np.array([a])
         if self.kind == "tracking":
@@ -105,9 +316,13 @@ class Scenario:
     def reference_at(self, t_s: np.ndarray | float) -> np.ndarray:
         """Reference [z_m, roll, pitch, yaw] (rad) at time(s) ``t_s``: shape (4,) or (n, 4)."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
-        times, vals = self.step_schedule()
         ref = np.zeros((t.size, 4))
         ref[:, 0] = self.z_ref_m
+        traj = self.angle_reference()
+        if traj is not None:
+            ref[:, 1 + self.axis_index] = traj.angle_rad(t)
+            return ref[0] if np.ndim(t_s) == 0 else ref
+        times, vals = self.step_schedule()
         if times.size:
             idx = np.searchsorted(times, t + 1e-12, side="right") - 1
             ang = np.where(idx >= 0, vals[np.clip(idx, 0, None)], 0.0)
@@ -123,6 +338,8 @@ class Scenario:
                      "gust_time_constant_s": v.gust_time_constant_s}
             elif f.name == "disturbances":
                 v = [{"kind": d.kind, "t_s": d.t_s, "value": list(d.value), "duration_s": d.duration_s} for d in v]
+            elif isinstance(v, Reference):
+                v = v.to_dict()
             elif isinstance(v, tuple):
                 v = list(v)
             out[f.name] = v
@@ -150,10 +367,13 @@ class Scenario:
                 data["disturbances"] = tuple(
                     Disturbance(d["kind"], float(d["t_s"]), tuple(d["value"]), float(d.get("duration_s", 0.0)))
                     for d in data["disturbances"])
+            if "reference" in data and data["reference"] is not None:
+                data["reference"] = Reference.from_dict(data["reference"])
             if "tracking_hold_s" in data:
                 data["tracking_hold_s"] = tuple(data["tracking_hold_s"])
             for k in ("angle_deg", "duration_s", "latency_s", "loss", "step_time_s", "z_ref_m", "mass_scale",
-                      "drag_scale", "disturbance_time_s", "disturbance_rate_deg_s"):
+                      "drag_scale", "disturbance_time_s", "disturbance_rate_deg_s", "initial_attitude_sd_deg",
+                      "initial_rate_sd_deg_s"):
                 if k in data and isinstance(data[k], int) and not isinstance(data[k], bool):
                     data[k] = float(data[k])  # TOML integers are fine where a float is expected
                 elif k in data and not isinstance(data[k], float):
@@ -178,9 +398,14 @@ def scenario_to_toml(scenario: Scenario) -> str:
         return repr(float(v)) if isinstance(v, float) else str(v)
 
     d = scenario.to_dict()
-    wind, dists = d.pop("wind"), d.pop("disturbances")
+    wind, dists, ref = d.pop("wind"), d.pop("disturbances"), d.pop("reference")
     lines = ["[scenario]"] + [f"{k} = {fmt(v)}" for k, v in d.items() if v is not None]
     lines += ["", "[scenario.wind]"] + [f"{k} = {fmt(v)}" for k, v in wind.items()]
     for dist in dists:
         lines += ["", "[[scenario.disturbances]]"] + [f"{k} = {fmt(v)}" for k, v in dist.items()]
+    if ref is not None:
+        segs = ref.pop("segments", [])
+        lines += ["", "[scenario.reference]"] + [f"{k} = {fmt(v)}" for k, v in ref.items()]
+        for seg in segs:
+            lines += ["", "[[scenario.reference.segments]]"] + [f"{k} = {fmt(v)}" for k, v in seg.items()]
     return "\n".join(lines) + "\n"
