@@ -80,11 +80,15 @@ def add_switch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-suppression", action="store_true", help="MPC: no disturbance suppression (Alg. 2)")
     p.add_argument("--no-voltage-comp", action="store_true", help="flight controller: no eq. 12 compensation")
     p.add_argument("--relinearize", action="store_true", help="MPC: re-linearise every cycle (Alg. 2 line 5)")
+    p.add_argument("--no-preview", action="store_true",
+                   help="MPC: hold the current reference over the horizon (default: the reference's preview, "
+                        "Alg. 2 line 14)")
 
 
 #: switch -> (flag, the value the flag sets)
 SWITCH_FLAGS = {"delay_compensation": ("--no-delay-comp", False), "suppression": ("--no-suppression", False),
-                "voltage_compensation": ("--no-voltage-comp", False), "relinearize": ("--relinearize", True)}
+                "voltage_compensation": ("--no-voltage-comp", False), "relinearize": ("--relinearize", True),
+                "preview": ("--no-preview", False)}
 
 
 def switches_from_args(args: argparse.Namespace, params, accepted: tuple[str, ...] | None = None) -> dict:
@@ -102,7 +106,7 @@ def switches_from_args(args: argparse.Namespace, params, accepted: tuple[str, ..
                 raise ConfigError(f"{flag} does not apply to controller '{args.controller}' "
                                   f"(its switches: {', '.join(accepted) or 'none'})")
             continue
-        out[name] = value if given else getattr(m, name)
+        out[name] = value if given else getattr(m, name, True)  # no params field (preview): on
     return out
 
 

@@ -1,9 +1,17 @@
 """The one contract every outer (PC-side) controller implements: PID, MPC, MPC-PID and what comes later.
 
 The outer controller runs at ``timing.outer_rate_hz`` (100 Hz). Each cycle it gets the flight controller's
-latest (filtered) measurement and the current reference, and returns a :class:`Command` for the flight
+latest (filtered) measurement and the reference (now, or over the future times it asks for: the preview
+contract below), and returns a :class:`Command` for the flight
 controller: desired body rates plus collective thrust (``RATES``, flown by the 200 Hz rate PID whose gains
 the controller names), or torques plus thrust (``TORQUES``, straight to the mixer: variant ``mpc``).
+
+Preview (Algorithm 2 line 14, ``rbar``): a controller names the future times it wants the reference at in
+:attr:`Controller.preview_offsets_s`, offsets in seconds from the cycle's ``t_s`` (read after
+``set_input_delay``, which may move them). Empty: it wants the reference now only. The caller (the simulator,
+the ground station) then passes ``update`` a ``(K, 4)`` array whose row k is the reference at
+``t_s + preview_offsets_s[k]``; a ``(4,)`` reference always stays valid and means "this value, held over the
+whole future". :func:`preview_offsets` reads the attribute of any controller (empty where it has none).
 
 Conventions: SI units, radians; Euler angles are ZYX (yaw, pitch, roll) of the body-to-world rotation,
 given as ``[roll, pitch, yaw]``; body rates ``[p, q, r]`` in the body frame; z up (altitude).
@@ -93,6 +101,8 @@ class Controller(Protocol):
     #: ground station (a vehicle parameter set before the flight) read it
     voltage_compensation: bool
     stats: ControllerStats
+    #: offsets (s, shape (K,)) from ``t_s`` of the reference rows ``update`` wants; empty: the reference now only
+    preview_offsets_s: np.ndarray
 
     def reset(self) -> None:
         """Forget all internal state (integrators, buffers, warm starts)."""
@@ -101,4 +111,15 @@ class Controller(Protocol):
         """Tell the controller the command latency to the flight controller (configured or measured)."""
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
-        """One outer-loop cycle. ``reference`` is ``[z_m, roll, pitch, yaw]`` (rad) now."""
+        """One outer-loop cycle. ``reference`` is ``[z_m, roll, pitch, yaw]`` (rad): (4,) now and held, or
+        (K, 4) with row k at ``t_s + preview_offsets_s[k]``."""
+
+
+NO_PREVIEW = np.zeros(0)
+NO_PREVIEW.flags.writeable = False
+
+
+def preview_offsets(controller) -> np.ndarray:
+    """The controller's :attr:`Controller.preview_offsets_s` as a float array (empty when it has none)."""
+    off = getattr(controller, "preview_offsets_s", None)
+    return NO_PREVIEW if off is None else np.asarray(off, dtype=float).reshape(-1)

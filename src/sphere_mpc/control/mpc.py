@@ -84,8 +84,9 @@ _RATE_STATES = (5, 6, 7)
 # ----- compiled kernels (numba): the per-cycle arithmetic without numpy's per-call overhead ---------------
 @numba.njit(cache=True)
 def _nb_shortcut(k: np.ndarray, x: np.ndarray, ref: np.ndarray, d: np.ndarray, lo: float, hi: float,
-                 z: np.ndarray, w: np.ndarray) -> bool:
-    """``z = [x; ref; d; 1]``, ``w = K z`` (the unconstrained minimiser); True if ``lo <= w <= hi``.
+                 z: np.ndarray, w: np.ndarray, kr: np.ndarray, delta: np.ndarray) -> bool:
+    """``z = [x; ref; d; 1]``, ``w = K z + Kr delta`` (the unconstrained minimiser; ``delta`` the preview's
+    departure from ``ref`` over the horizon, size 0 for a held reference); True if ``lo <= w <= hi``.
 
     A NaN/inf anywhere in z reaches every element of w (0 * NaN = NaN) and fails both bounds, so True also
     certifies finite input.
@@ -102,6 +103,8 @@ def _nb_shortcut(k: np.ndarray, x: np.ndarray, ref: np.ndarray, d: np.ndarray, l
         s = 0.0
         for j in range(nz):
             s += k[i, j] * z[j]
+        for j in range(delta.shape[0]):
+            s += kr[i, j] * delta[j]
         w[i] = s
         if not (s >= lo and s <= hi):
             ok = False
@@ -157,14 +160,14 @@ def _nb_rollout_input_rates(a: np.ndarray, bw: np.ndarray, off: np.ndarray, dvec
 @numba.njit(cache=True)
 def _nb_fixed_step(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k: np.ndarray, ref: np.ndarray,
                    d: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, x0: np.ndarray,
-                   z: np.ndarray, w: np.ndarray, ur: np.ndarray) -> int:
+                   z: np.ndarray, w: np.ndarray, ur: np.ndarray, kr: np.ndarray, delta: np.ndarray) -> int:
     """One fixed-model step without the QP solver: ``x0`` = x propagated through the delay pieces
-    (:func:`.delay._nb_propagate`), then :func:`_nb_shortcut` from x0 and, if the unconstrained minimiser is
+    (:func:`.delay._nb_propagate`), then :func:`_nb_shortcut` from x0 (with the preview ``kr``, ``delta``) and, if the unconstrained minimiser is
     inside the rotor bounds, Tm's products :func:`_nb_input_rates` into ``ur``. Returns 0 (bounds violated
     or non-finite: the QP solver is needed), 1 (``w`` optimal, ``ur`` finite), 2 (``w`` optimal, ``ur`` not
     finite)."""
     _nb_propagate(pieces, x, ubuf, row0, x0)
-    if not _nb_shortcut(k, x0, ref, d, lo, hi, z, w):
+    if not _nb_shortcut(k, x0, ref, d, lo, hi, z, w, kr, delta):
         return 0
     _nb_input_rates(pz, pw, z, w, ur)
     s = 0.0
@@ -174,6 +177,9 @@ def _nb_fixed_step(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: in
 
 
 _WARM = [False]
+#: the preview arguments of a held reference (no departure from ``ref`` over the horizon)
+_NO_KR = np.zeros((0, 0))
+_NO_DELTA = np.zeros(0)
 
 
 def _warm_up_kernels() -> None:
@@ -182,7 +188,7 @@ def _warm_up_kernels() -> None:
         return
     n, nu = N_STATES, 4 * 2
     z, w, out = np.zeros(17), np.zeros(nu), np.empty(7)
-    _nb_shortcut(np.zeros((nu, 17)), np.zeros(n), np.zeros(4), np.zeros(4), 0.0, 1.0, z, w)
+    _nb_shortcut(np.zeros((nu, 17)), np.zeros(n), np.zeros(4), np.zeros(4), 0.0, 1.0, z, w, _NO_KR, _NO_DELTA)
     _nb_input_rates(np.zeros((7, 17)), np.zeros((7, nu)), z, w, out)
     a, bw = np.eye(n), np.zeros((n, 4))
     _nb_rollout_input_rates(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), w, np.eye(4), 0, out)
@@ -190,7 +196,7 @@ def _warm_up_kernels() -> None:
                  np.empty((nu, nu)), np.empty(nu))
     zoh(np.zeros((n, n)), np.zeros((n, 4)), 0.01, np.zeros(n))  # the compiled expm behind every ZOH
     _nb_fixed_step(_NO_PIECES, np.zeros(n), np.zeros((1, 4)), 0, np.zeros((nu, 17)), np.zeros(4), np.zeros(4), 0.0, 1.0,
-                   np.zeros((7, 17)), np.zeros((7, nu)), np.empty(n), z, w, out)
+                   np.zeros((7, 17)), np.zeros((7, nu)), np.empty(n), z, w, out, _NO_KR, _NO_DELTA)
     _WARM[0] = True
 
 
@@ -444,6 +450,7 @@ class LinearMPC:
         self._fast = self._state_rows[0].size == 0
         # exact unconstrained minimiser in rotor-thrust space: w = -H^-1 f = K z
         self._k_stack = -np.linalg.solve(t["H"], self._g_stack)
+        self._k_ref: np.ndarray | None = None  # -H^-1 Fr, formed on the first preview that needs it
         self._lo_scalar = float(self._f_lo.min())
         self._hi_scalar = float(self._f_hi.max())
         self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -572,17 +579,21 @@ class LinearMPC:
         # the optimum of the convex QP (the first step of any active-set method). A NaN/inf anywhere in z
         # reaches every element of w, so passing both bounds also certifies finite input.
         if (_nb_shortcut(self._k_stack, x, ref, self._zero_d if dist is None else dist, self._lo_scalar,
-                         self._hi_scalar, z, w) and self.unconstrained_shortcut):
+                         self._hi_scalar, z, w, _NO_KR, _NO_DELTA) and self.unconstrained_shortcut):
             self.counts["shortcut"] += 1
             return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                              ("fixed", self, w, z))
         return self._solve_fixed_daqp(z, t0)
 
-    def _solve_fixed_daqp(self, z: np.ndarray, t0: float) -> MpcResult:
-        """DAQP on the fixed-model QP for ``z = [x; r; d; 1]`` (f = G z), warm-started from its last solve."""
+    def _solve_fixed_daqp(self, z: np.ndarray, t0: float, delta: np.ndarray | None = None,
+                          cost_terms: tuple | None = None) -> MpcResult:
+        """DAQP on the fixed-model QP for ``z = [x; r; d; 1]`` (f = G z, plus ``Fr delta`` for a preview that
+        departs from r by ``delta`` (4N)), warm-started from its last solve."""
         if not math.isfinite(z.dot(z)):
             return self._failed("non-finite input", t0)
         f = self._g_stack.dot(z)
+        if delta is not None and delta.size:
+            f = f + self._fixed["Fr"].dot(delta)
         self.counts["daqp"] += 1
         out = self._daqp("fixed",
                          lambda m: m.setup(self._fixed["H"], f, self._a_empty, self._f_hi, self._f_lo, self._sense0),
@@ -591,7 +602,7 @@ class LinearMPC:
             return out
         w, _, flag, info = out
         return MpcResult(None, None, _OPTIMAL if flag == 1 else _SOFT_OPTIMAL, True,
-                         time.perf_counter() - t0, info["iterations"], None, None, ("fixed", self, w, z))
+                         time.perf_counter() - t0, info["iterations"], None, None, ("fixed", self, w, z), cost_terms)
 
     def fixed_step_terms(self, k: int) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
         """``(K, lo, hi, P_z, P_w)``: the constant inputs of ``_nb_fixed_step`` (delay propagation, the
@@ -600,14 +611,32 @@ class LinearMPC:
         pz, pw = self._input_rate_blocks(k)
         return self._k_stack, self._lo_scalar, self._hi_scalar, pz, pw
 
-    def finish_fixed_step(self, flag: int, z: np.ndarray, w: np.ndarray, t0: float) -> MpcResult:
-        """The result of a ``_nb_fixed_step`` call that returned ``flag`` for ``z = [x0; r; d; 1]``: the
-        unconstrained minimiser ``w`` (flag 1 or 2 with the shortcut on), else DAQP's solve."""
+    def preview_terms(self, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(r_1 (4,), Kr, delta)`` for a reference over the horizon ``(N, 4)`` (rows r_1..r_N): ``z`` carries
+        r_1 and ``delta = rbar - [r_1; ...; r_1]`` (4N) the rest, ``w = K z + Kr delta`` with ``Kr = -H^-1 Fr``
+        (Algorithm 1 line 29 with the whole rbar). A reference that stays at r_1 gives the held terms (size 0)."""
+        r1 = reference[0]
+        delta = (reference - r1).reshape(-1)
+        if not delta.any():
+            return r1, _NO_KR, _NO_DELTA
+        if self._k_ref is None:
+            self._k_ref = -np.linalg.solve(self._fixed["H"], self._fixed["Fr"])
+        return r1, self._k_ref, delta
+
+    def preview_cost_terms(self, reference: np.ndarray) -> tuple:
+        """The cost terms of a fixed-model result for the reference ``(N, 4)`` (its J uses every row)."""
+        return (self._w_stack, self.R, np.array(reference, dtype=float), self.u_ref, self._fixed["P"])
+
+    def finish_fixed_step(self, flag: int, z: np.ndarray, w: np.ndarray, t0: float, delta: np.ndarray | None = None,
+                          cost_terms: tuple | None = None) -> MpcResult:
+        """The result of a ``_nb_fixed_step`` call that returned ``flag`` for ``z = [x0; r; d; 1]`` (and the
+        preview's ``delta``, with its ``cost_terms``): the unconstrained minimiser ``w`` (flag 1 or 2 with the
+        shortcut on), else DAQP's solve."""
         if flag == 0 or not self.unconstrained_shortcut:
-            return self._solve_fixed_daqp(z, t0)
+            return self._solve_fixed_daqp(z, t0, delta, cost_terms)
         self.counts["shortcut"] += 1
         return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
-                         ("fixed", self, w, z))
+                         ("fixed", self, w, z), cost_terms)
 
     def _solve_relin_fast(self, model: DiscreteModel, u_ref: np.ndarray, x: np.ndarray, ref: np.ndarray,
                           dist: np.ndarray, t0: float) -> MpcResult:

@@ -40,10 +40,10 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
-from .base import Command, CommandMode, ControllerStats, Measurement
+from .base import NO_PREVIEW, Command, CommandMode, ControllerStats, Measurement
 from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator, _nb_propagate
 from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect
-from .mpc import LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
+from .mpc import _NO_DELTA, _NO_KR, LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
 from .pid import wrap_angle
 
 VARIANTS = ("mpc-pid", "mpc")
@@ -76,10 +76,11 @@ def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: 
                    pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k_stack: np.ndarray,
                    ref: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, cmd_terms: np.ndarray,
                    rates_mode: bool, d: np.ndarray, x0: np.ndarray, z: np.ndarray, w: np.ndarray, ur: np.ndarray,
-                   cmd: np.ndarray) -> int:
+                   cmd: np.ndarray, kr: np.ndarray, delta: np.ndarray) -> int:
     """The fixed-model outer cycle in one compiled call: Algorithm 2's detector on the residual of the one-step
     prediction from ``prev_x`` (``detect``), the disturbance term ``d = Dvalue * (step / period) * estimate``,
-    then :func:`.mpc._nb_fixed_step` and, when its minimiser is optimal and finite, the command
+    then :func:`.mpc._nb_fixed_step` (with the preview's ``kr``, ``delta``) and, when its minimiser is optimal
+    and finite, the command
     (:func:`_nb_command` with ``cmd_terms``). Returns
     ``fixed_step_flag | detector_flags << 2``. The same numbers as the separate steps (tested)."""
     dflags = DETECT_ACTIVE if active else 0
@@ -92,7 +93,7 @@ def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: 
         dflags = _nb_detect(res, estimate, fired, threshold, decay, active)
     for i in range(4):
         d[i] = dist_scale * estimate[i] if dflags & DETECT_ACTIVE else 0.0
-    flag = _nb_fixed_step(pieces, x, ubuf, row0, k_stack, ref, d, lo, hi, pz, pw, x0, z, w, ur)
+    flag = _nb_fixed_step(pieces, x, ubuf, row0, k_stack, ref, d, lo, hi, pz, pw, x0, z, w, ur, kr, delta)
     if flag == 1:
         _nb_command(ur[:4], ur[4:], x0, cmd_terms, rates_mode, cmd)
     return flag | (dflags << 2)
@@ -111,7 +112,7 @@ def _warm_up_kernels(mpc: LinearMPC) -> None:
     terms = np.array([1.0, 0.0, 1.0, 1.0, 1.0, 1.0])
     _nb_outer_step(True, _NO_PIECES, 0, np.zeros(n), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False, 1.0,
                    _NO_PIECES, np.zeros(n), ub, 0, k_stack, np.zeros(4), lo, hi, pz, pw, terms, True, np.empty(4),
-                   np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4))
+                   np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4), _NO_KR, _NO_DELTA)
     _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), terms, True, np.empty(4))
     _nb_detect(np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False)  # the separate path's
     _WARM[0] = True
@@ -137,7 +138,7 @@ class MpcPidController:
                  suppression: bool | None = None, relinearize: bool | None = None,
                  voltage_compensation: bool | None = None, terminal_cost: bool | None = None,
                  input_delay_s: float = 0.0, label: str | None = None, relin_lift_coupling: bool = False,
-                 fused: bool = True) -> None:
+                 fused: bool = True, preview: bool = True) -> None:
         if variant not in VARIANTS:
             raise ConfigError(f"unknown MPC variant '{variant}' (known: {', '.join(VARIANTS)})")
         mp = params.mpc
@@ -148,6 +149,7 @@ class MpcPidController:
         self.suppression = mp.suppression if suppression is None else bool(suppression)
         self.relinearize = mp.relinearize if relinearize is None else bool(relinearize)
         self.relin_lift_coupling = bool(relin_lift_coupling)
+        self.preview = bool(preview)
         self.fused = bool(fused)
         self.voltage_compensation = (mp.voltage_compensation if voltage_compensation is None
                                      else bool(voltage_compensation))
@@ -204,14 +206,21 @@ class MpcPidController:
         if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0):
             raise ConfigError(f"input delay must be a finite number >= 0, got {delay_s!r}")
         self.input_delay_s = float(delay_s)
-        self.predictor.set_delay(self.input_delay_s if self.delay_compensation else 0.0)
+        lead = self.input_delay_s if self.delay_compensation else 0.0
+        self.predictor.set_delay(lead)
+        # rbar (Algorithm 2 line 14): row k is the reference for x_(k+1), the state one prediction step after
+        # the plan's k-th input, which takes effect at t + lead (x_0 = the state then; docs/paper-notes.md)
+        self.preview_offsets_s = (lead + self.step_s * np.arange(1, self.mpc.horizon + 1) if self.preview
+                                  else NO_PREVIEW)
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
         ref = reference if type(reference) is np.ndarray and reference.dtype == np.float64 else np.asarray(
             reference, dtype=float)
-        if why is None and (ref.shape != (4,) or not math.isfinite(sum(ref.tolist()))):
-            why = f"reference not a finite [z, roll, pitch, yaw] (shape {ref.shape})"
+        n_prev = self.preview_offsets_s.size
+        if why is None and (not (ref.shape == (4,) or (n_prev and ref.shape == (n_prev, 4)))
+                            or not math.isfinite(ref.sum())):
+            why = f"reference not a finite [z, roll, pitch, yaw] now or over the preview (shape {ref.shape})"
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
@@ -222,9 +231,11 @@ class MpcPidController:
             self.predictor.reset()
             self._prev_x = self._prev_t = None
         self._last_t = t_s
+        traj = ref if ref.ndim == 2 else None  # the preview rbar (r_1..r_N), or None: ref held
+        r1 = ref if traj is None else traj[0]
         e0, e1, e2 = measurement.euler_rad.tolist()
         w0, w1, w2 = measurement.rates_rad_s.tolist()
-        yaw_ref = float(ref[3])
+        yaw_ref = float(r1[3])
         x = np.array([measurement.z_m, e0, e1, yaw_ref + wrap_angle(e2 - yaw_ref),  # yaw next to its reference
                       measurement.vz_m_s, w0, w1, w2])
         t_meas = float(measurement.t_s)
@@ -236,7 +247,7 @@ class MpcPidController:
             # asked to reach; on the 30 deg step the altitude RMSE is 2.6 mm, against 14 mm with the current
             # attitude's thrust and 83 mm with m g, which the Table III thrust weight pulls the plan towards)
             u_lin = np.array([self.u_hover[0] / max(math.cos(e0) * math.cos(e1), 0.5), 0.0, 0.0, 0.0])
-            u_ref = np.array([self.u_hover[0] / max(math.cos(ref[1]) * math.cos(ref[2]), 0.5), 0.0, 0.0, 0.0])
+            u_ref = np.array([self.u_hover[0] / max(math.cos(r1[1]) * math.cos(r1[2]), 0.5), 0.0, 0.0, 0.0])
             # Algorithm 2 line 5, Matrixinit(x, dt): one expm at the control period, composed exactly to the
             # prediction step when that is a whole number of periods; the delay pieces reuse it. Without
             # relin_lift_coupling the z row drops dz''/d(phi, theta): with Table III weights (z 8100, angle 4,
@@ -267,17 +278,22 @@ class MpcPidController:
             else:
                 pieces, row0 = _NO_PIECES, 0
             k_stack, lo, hi, pz, pw = mpc.fixed_step_terms(self.lookahead - 1)
+            if traj is None:
+                zref, kr, delta, cterms = ref, _NO_KR, _NO_DELTA, None
+            else:
+                zref, kr, delta = mpc.preview_terms(traj)
+                cterms = mpc.preview_cost_terms(traj) if delta.size else None
             d, x0, z, w, ur, cmd = (np.empty(4), np.empty(N_STATES), np.empty(17), np.empty(mpc._nu), np.empty(7),
                                     np.empty(4))
             flags = _nb_outer_step(detect, dpieces, drow0, prev_x, det.estimate, det.fired, det.threshold, det.decay,
                                    det.active, det.gain * self._cycles_per_step, pieces, x, pred._ub, row0, k_stack,
-                                   ref, lo, hi, pz, pw, self._cmd_terms, self.mode is CommandMode.RATES, d, x0, z, w,
-                                   ur, cmd)
+                                   zref, lo, hi, pz, pw, self._cmd_terms, self.mode is CommandMode.RATES, d, x0, z, w,
+                                   ur, cmd, kr, delta)
             flag = flags & 3
             if detect:
                 det.note(flags >> 2)
             self.last_disturbance = d if det.active else self._zero4
-            res = mpc.finish_fixed_step(flag, z, w, t0)
+            res = mpc.finish_fixed_step(flag, z, w, t0, delta, cterms)
             if not (flag == 1 and mpc.unconstrained_shortcut):
                 ur = cmd = None
         else:
@@ -296,7 +312,7 @@ class MpcPidController:
                 x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
             else:
                 x0 = x
-            res = self.mpc.solve(x0, ref, disturbance=dist, mode="fixed" if model is None else "relinearised",
+            res = self.mpc.solve(x0, ref if traj is None else traj, disturbance=dist, mode="fixed" if model is None else "relinearised",
                                  model=model, u_ref=u_ref)
         self._prev_x, self._prev_t = x, t_meas
         step_time = time.perf_counter() - t0
@@ -365,5 +381,6 @@ class MpcPidController:
     def switches(self) -> dict[str, bool]:
         """The mechanism switches in effect (for the CLI JSON)."""
         return {"delay_compensation": self.delay_compensation, "suppression": self.suppression,
+                "preview": self.preview,
                 "relinearize": self.relinearize, "voltage_compensation": self.voltage_compensation,
                 "terminal_cost": self.mpc.terminal_cost}

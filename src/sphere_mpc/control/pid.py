@@ -18,8 +18,9 @@ import math
 import numba
 import numpy as np
 
+from ..errors import ConfigError
 from ..params import Params, PidGains
-from .base import Command, CommandMode, ControllerStats, Measurement
+from .base import NO_PREVIEW, Command, CommandMode, ControllerStats, Measurement
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -130,12 +131,25 @@ def tilt_compensate(params: Params, thrust_n: float, roll_rad: float, pitch_rad:
 
 
 class PidController:
-    """Cascaded PID baseline. Implements :class:`~sphere_mpc.control.base.Controller`."""
+    """Cascaded PID baseline. Implements :class:`~sphere_mpc.control.base.Controller`.
 
-    def __init__(self, params: Params, *, voltage_compensation: bool = True, label: str = "pid") -> None:
+    ``feedforward`` (registry entry ``pid-ff``; off for the paper's ``pid``): reference feedforward, the form
+    of the MPC's preview a PID can use. It asks for the reference at ``t + delay`` and one outer period
+    later (:attr:`preview_offsets_s`; ``delay`` from :meth:`set_input_delay`): the angle loop tracks the
+    reference the command will meet when it arrives (a setpoint advanced by the known latency), and the
+    reference's rate over that period is added to the desired body rates (Euler-angle rates taken as body
+    rates: exact for one axis at a time near level; the sum clamped to the rate limit). On a held step the
+    rate term is one period's impulse, clamped.
+    """
+
+    def __init__(self, params: Params, *, voltage_compensation: bool = True, label: str = "pid",
+                 feedforward: bool = False) -> None:
         self.params = params
         self.name = label
         self.voltage_compensation = voltage_compensation
+        self.feedforward = bool(feedforward)
+        self._period_s = 1.0 / params.timing.outer_rate_hz
+        self.preview_offsets_s = np.array([0.0, self._period_s]) if self.feedforward else NO_PREVIEW
         pid = params.pid
         self.inner_rate_gains = pid.rate_gains
         fc = pid.derivative_filter_hz
@@ -158,7 +172,12 @@ class PidController:
         self._last = Command(CommandMode.RATES, np.zeros(3), self.params.vehicle.hover_thrust_n)
 
     def set_input_delay(self, delay_s: float) -> None:
-        """The PID does not compensate delay (the paper's baseline); accepted for the common contract."""
+        """The plain PID does not compensate delay (the paper's baseline); with ``feedforward`` the latency
+        advances the reference it asks for."""
+        if self.feedforward:
+            if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0):
+                raise ConfigError(f"input delay must be a finite number >= 0, got {delay_s!r}")
+            self.preview_offsets_s = np.array([delay_s, delay_s + self._period_s])
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
@@ -166,6 +185,15 @@ class PidController:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
             return self._last
+        ff = None
+        if reference.ndim == 2:  # the preview this controller asked for: [r(t + delay), r(t + delay + period)]
+            if not self.feedforward or reference.shape != (2, 4) or not math.isfinite(reference.sum()):
+                self.stats.rejected_measurements += 1
+                self.stats.log(t_s, f"reference of shape {reference.shape} not usable; holding last command")
+                return self._last
+            ff = (reference[1, 1:] - reference[0, 1:]) / self._period_s
+            ff[2] = wrap_angle(float(reference[1, 3] - reference[0, 3])) / self._period_s
+            reference = reference[0]
         e0, e1, e2 = measurement.euler_rad.tolist()
         z_ref, ref_roll, ref_pitch, ref_yaw = reference.tolist()
         self._yaw_cont = e2 if self._yaw_raw is None else self._yaw_cont + wrap_angle(e2 - self._yaw_raw)
@@ -173,5 +201,9 @@ class PidController:
         rates = pid3(self._states, self._gains, *self._law, ref_roll - e0, ref_pitch - e1,
                      wrap_angle(ref_yaw - e2), e0, e1, self._yaw_cont)
         thrust = self.altitude.thrust(z_ref, measurement.z_m, measurement.vz_m_s, e0, e1)
-        self._last = Command(CommandMode.RATES, np.array(rates), thrust)
+        rates = np.array(rates)
+        if ff is not None:
+            lim = self._law[0]
+            rates = np.clip(rates + ff, -lim, lim)
+        self._last = Command(CommandMode.RATES, rates, thrust)
         return self._last

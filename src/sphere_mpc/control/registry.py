@@ -22,7 +22,7 @@ from ..params import Params
 from .base import CommandMode, Controller
 
 #: every ablation switch a controller may accept (DESIGN.md)
-SWITCHES = ("delay_compensation", "suppression", "relinearize", "voltage_compensation")
+SWITCHES = ("delay_compensation", "suppression", "relinearize", "voltage_compensation", "preview")
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,12 @@ def _pid(params: Params, **switches: bool) -> Controller:
     return PidController(params, **switches)
 
 
+def _pid_ff(params: Params, **switches: bool) -> Controller:
+    from .pid import PidController
+
+    return PidController(params, feedforward=True, label="pid-ff", **switches)
+
+
 def _mpc(variant: str) -> Callable[..., Controller]:
     def factory(params: Params, **switches: bool) -> Controller:
         from .mpc_pid import MpcPidController
@@ -111,6 +117,10 @@ def _mpc(variant: str) -> Callable[..., Controller]:
 
 register("pid", _pid, switches=("voltage_compensation",),
          description="cascaded PID baseline: angle PID -> body rates, altitude PID -> thrust")
+register("pid-ff", _pid_ff, switches=("voltage_compensation",),
+         description="the PID baseline with reference feedforward (its fair share of the MPC's preview): the "
+                     "angle setpoint advanced by the command latency, plus the reference's rate as a body-rate "
+                     "feedforward")
 register("mpc", _mpc("mpc"), switches=SWITCHES, mode=CommandMode.TORQUES,
          description="condensed MPC, torques straight to the mixer (no rate loop)")
 register("mpc-pid", _mpc("mpc-pid"), switches=SWITCHES,

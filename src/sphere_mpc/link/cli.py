@@ -65,6 +65,9 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", metavar="DIR", help="write sitl-timeseries.csv and sitl-events.csv here")
     parser.add_argument("--json", action="store_true", help="print the report as JSON on exit")
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")
+    parser.add_argument("--no-preview", action="store_true",
+                        help="MPC: hold the current reference over the horizon (default: the scenario's reference "
+                             "over the horizon, Alg. 2 line 14)")
 
 
 def build_sitl(args: argparse.Namespace):
@@ -161,6 +164,9 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--connect-timeout-s", type=_finite_number, default=5.0)
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")
+    parser.add_argument("--no-preview", action="store_true",
+                        help="MPC: hold the current reference over the horizon (default: the scenario's reference "
+                             "over the horizon, Alg. 2 line 14)")
 
 
 def build_fly(args: argparse.Namespace):
@@ -179,7 +185,12 @@ def build_fly(args: argparse.Namespace):
     key = load_key(args.key) if args.key else None
     if params.mpc.max_solve_time_s is None:  # real time: a step slower than 80 % of the period is a time-out
         params = replace(params, mpc=replace(params.mpc, max_solve_time_s=0.8 / params.timing.outer_rate_hz))
-    controller = registry.make_controller(args.controller, params)
+    switches = {}
+    if args.no_preview:
+        if "preview" not in registry.entry(args.controller).switches:
+            raise ConfigError(f"--no-preview does not apply to controller '{args.controller}'")
+        switches["preview"] = False
+    controller = registry.make_controller(args.controller, params, **switches)
     warning = None
     if kind == "udp":
         host, port = target

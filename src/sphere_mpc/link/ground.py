@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..control.base import Command, CommandMode, Controller, Measurement
+from ..control.base import Command, CommandMode, Controller, Measurement, preview_offsets
 from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
@@ -436,6 +436,8 @@ class GroundStation:
                     late = now - release
                 t_flight = k * period
                 ref = sc.reference_at(t_flight)
+                offsets = preview_offsets(self.controller)  # read every cycle: a measured delay moves them
+                ctrl_ref = sc.reference_at(t_flight + offsets) if offsets.size else ref
                 meas, state, age = self.estimate(now, t_flight, period)
                 self.stats.stale_cycles += state is TelemetryState.STALE
                 # jitter is not a telemetry gap
@@ -453,7 +455,7 @@ class GroundStation:
                 else:
                     self.stats.predicted_cycles += state is TelemetryState.PREDICTED
                     c0 = time.perf_counter()
-                    cmd = self.controller.update(t_flight, meas, ref)
+                    cmd = self.controller.update(t_flight, meas, ctrl_ref)
                     solve_s = time.perf_counter() - c0
                     self.stats.solve_times_s.append(solve_s)
                     cmd, replaced = safe_command(self.params, cmd)

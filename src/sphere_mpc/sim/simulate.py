@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write_text
-from ..control.base import Controller
+from ..control.base import Controller, preview_offsets
 from ..control.safety import safe_command
 from ..params import Params
 from . import kernel as K
@@ -133,6 +133,33 @@ def _solve_time_stats(times_s: list[float]) -> dict:
             "solve_time_us_max": float(np.max(us)), "solves": int(us.size)}
 
 
+class ReferenceFeed:
+    """The reference each outer cycle ``i`` (at ``i / rate``) gives the controller: (4,) now, or (K, 4) at
+    ``t + offsets``; sampled from the scenario in chunks of cycles (one vectorised evaluation per chunk)."""
+
+    CHUNK = 1024
+
+    def __init__(self, scenario: Scenario, rate_hz: float, offsets_s: np.ndarray) -> None:
+        self.scenario = scenario
+        self.rate_hz = float(rate_hz)
+        self.offsets_s = np.asarray(offsets_s, dtype=float).reshape(-1)
+        self._i0 = -self.CHUNK
+        self._block = np.zeros((0, 4))
+
+    def at(self, i: int) -> np.ndarray:
+        j = i - self._i0
+        if not 0 <= j < self.CHUNK:
+            self._i0, j = i, 0
+            t = (i + np.arange(self.CHUNK)) / self.rate_hz
+            k = self.offsets_s.size
+            if k == 0:
+                self._block = self.scenario.reference_at(t)
+            else:
+                self._block = self.scenario.reference_at((t[:, None] + self.offsets_s[None, :]).ravel()).reshape(
+                    self.CHUNK, k, 4)
+        return self._block[j]
+
+
 def simulate(params: Params, controller: Controller, scenario: Scenario, *, plant: PlantBackend | None = None,
              log_rate_hz: float | None = None) -> SimResult:
     """Run ``scenario`` with ``controller`` on the simulated vehicle and link; returns a SimResult.
@@ -155,26 +182,21 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
                      mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale, initial_z_m=scenario.z_ref_m,
                      wind=scenario.wind, disturbances=scenario.all_disturbances(),
                      log_capacity=int(scenario.duration_s * (log_rate_hz or tm.inner_rate_hz)) + 8,
-                     duration_hint_s=scenario.duration_s, backend=plant, log_rate_hz=log_rate_hz)
+                     duration_hint_s=scenario.duration_s, backend=plant, log_rate_hz=log_rate_hz,
+                     initial_offsets=scenario.initial_offsets())
     link = LinkChannel(scenario.latency_s, scenario.loss, np.random.default_rng(seeds[1]))
     controller.reset()
     controller.set_input_delay(scenario.latency_s)
     outer_div = veh.base_hz // tm.outer_rate_hz
     n_outer = int(round(scenario.duration_s * tm.outer_rate_hz))
-    ref_times, _ = scenario.step_schedule()
+    # sampled every cycle as it is (ramps and sines too), over the future times the controller asks for
+    feed = ReferenceFeed(scenario, tm.outer_rate_hz, preview_offsets(controller))
     unsafe = 0
     stop = StopReason.COMPLETED
-    ref_now = scenario.reference_at(0.0)
-    next_switch = 0
     try:
         for i in range(n_outer):
             t = i / tm.outer_rate_hz
-            # the reference only changes at scheduled switches: avoid re-evaluating it every cycle
-            if next_switch < ref_times.size and t + 1e-12 >= ref_times[next_switch]:
-                ref_now = scenario.reference_at(t)
-                while next_switch < ref_times.size and t + 1e-12 >= ref_times[next_switch]:
-                    next_switch += 1
-            cmd = controller.update(t, veh.measurement(), ref_now)
+            cmd = controller.update(t, veh.measurement(), feed.at(i))
             cmd, replaced = safe_command(params, cmd)
             unsafe += replaced
             arrival = link.send(t)

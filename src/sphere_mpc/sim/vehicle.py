@@ -127,6 +127,12 @@ def set_rate_gains(f: np.ndarray, rate_gains) -> None:
         f[K.F_GAINS + 3 * i:K.F_GAINS + 3 * i + 3] = (g.kp, g.ki, g.kd)
 
 
+def _apply_initial_offsets(x: np.ndarray, euler_rad: np.ndarray, rates_rad_s: np.ndarray) -> None:
+    """Rotate the (level) state ``x`` to ZYX Euler ``[roll, pitch, yaw]`` and add body rates, in place."""
+    x[st.X_QUAT:st.X_QUAT + 4] = plant_mod.quat_from_euler(*(float(v) for v in euler_rad))
+    x[st.X_RATE:st.X_RATE + 3] += np.asarray(rates_rad_s, dtype=float)
+
+
 class VehicleSim:
     """Plant and flight controller on integer base ticks.
 
@@ -151,13 +157,16 @@ class VehicleSim:
                  mass_scale: float = 1.0, drag_scale: float = 1.0, initial_z_m: float = 1.0,
                  wind: Wind | None = None, disturbances: tuple[Disturbance, ...] = (),
                  log_capacity: int = 4096, duration_hint_s: float | None = None,
-                 backend: PlantBackend | None = None, log_rate_hz: float | None = None) -> None:
+                 backend: PlantBackend | None = None, log_rate_hz: float | None = None,
+                 initial_offsets: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.params = params
         tm = params.timing
         self.base_hz = tm.base_rate_hz
         self.P = plant_mod.pack_params(params, mass_scale=mass_scale, drag_scale=drag_scale)
         self.F = flight_controller_vector(params, rate_gains, voltage_compensation, log_rate_hz)
         self.x = plant_mod.initial_state(params, z_m=initial_z_m)
+        if initial_offsets is not None:  # (attitude rad, body rates rad/s): a seeded initial perturbation
+            _apply_initial_offsets(self.x, *initial_offsets)
         self.x_prev = self.x.copy()
         self.backend = backend if backend is not None else RigidBody()
         if not isinstance(self.backend, PlantBackend):
