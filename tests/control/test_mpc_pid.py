@@ -213,6 +213,11 @@ def test_closed_loop_ablation_switches_change_results():
     b, _ = _step(params, 0.04, delay_compensation=False)
     # the compensation must help, not merely change things: 40 ms uncompensated makes the step overshoot
     assert a["overshoot_deg"] + 1.0 < b["overshoot_deg"]
+    # with the reference held (no preview) it also lowers the RMSE; with the preview the compensated loop starts
+    # moving before the step and its RMSE is not lower (docs/paper-notes.md, the preview row)
+    a, _ = _step(params, 0.04, preview=False)
+    b, _ = _step(params, 0.04, delay_compensation=False, preview=False)
+    assert a["overshoot_deg"] + 1.0 < b["overshoot_deg"]
     assert a["rmse_deg"] < b["rmse_deg"]
     c = MpcPidController(params)
     d = MpcPidController(params, suppression=False)

@@ -23,6 +23,7 @@ class ToyPAttitude:
         self.params = params
         self.inner_rate_gains = params.pid.rate_gains  # the flight controller's rate PID flies our rates
         self.voltage_compensation = voltage_compensation
+        self.preview_offsets_s = np.zeros(0)  # no preview: it wants the reference now only
         self.stats = ControllerStats()
         self._hover = Command(CommandMode.RATES, np.zeros(3), params.vehicle.hover_thrust_n)
         self._last = self._hover

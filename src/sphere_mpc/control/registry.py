@@ -117,11 +117,11 @@ def _mpc(variant: str) -> Callable[..., Controller]:
 
 register("pid", _pid, switches=("voltage_compensation",),
          description="cascaded PID baseline: angle PID -> body rates, altitude PID -> thrust")
-register("pid-ff", _pid_ff, switches=("voltage_compensation",),
-         description="the PID baseline with reference feedforward (its fair share of the MPC's preview): the "
-                     "angle setpoint advanced by the command latency, plus the reference's rate as a body-rate "
-                     "feedforward")
 register("mpc", _mpc("mpc"), switches=SWITCHES, mode=CommandMode.TORQUES,
          description="condensed MPC, torques straight to the mixer (no rate loop)")
 register("mpc-pid", _mpc("mpc-pid"), switches=SWITCHES,
          description="the paper's MPC-PID: condensed MPC -> eq. 13 body rates -> the 200 Hz rate PID")
+register("pid-ff", _pid_ff, switches=("voltage_compensation",),
+         description="the PID baseline with reference feedforward (its fair share of the MPC's preview): the "
+                     "angle setpoint advanced by the command latency, plus the reference's rate as a body-rate "
+                     "feedforward")
