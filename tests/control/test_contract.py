@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sphere_mpc.control import SWITCHES, make_controller, registry
-from sphere_mpc.control.base import Command, CommandMode, Controller, Measurement
+from sphere_mpc.control.base import Command, CommandMode, Controller, Measurement, preview_offsets
 from sphere_mpc.errors import ConfigError
 from sphere_mpc.params import Params
 
@@ -37,6 +37,30 @@ def test_contract(name):
     assert (cmds[-1].mode == CommandMode.RATES) == (c.inner_rate_gains is not None)
     # a positive roll error asks for a positive roll rate or torque
     assert cmds[0].setpoint[0] > 0
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_preview_contract(name):
+    """Every controller names the times it wants the reference at (``preview_offsets_s``, after
+    ``set_input_delay``); a (K, 4) preview that stays at one value gives the commands of the held (4,) value,
+    and a preview of the wrong length is refused like a bad measurement (counted, last command held)."""
+    held, prev = _controller(name), _controller(name)
+    for c in (held, prev):
+        c.reset()
+        c.set_input_delay(0.02)
+    off = preview_offsets(prev)
+    assert off.ndim == 1 and np.all(np.isfinite(off)) and np.all(off >= 0)
+    ref = np.array([1.0, math.radians(10), 0.0, 0.0])
+    for k in range(10):
+        m = meas(0.01 * k, roll=0.001 * k)
+        a = held.update(0.01 * k, m, ref)
+        b = prev.update(0.01 * k, m, np.tile(ref, (off.size, 1)) if off.size else ref)
+        np.testing.assert_allclose(b.setpoint, a.setpoint, rtol=1e-9, atol=1e-12)
+        assert b.thrust_n == pytest.approx(a.thrust_n, rel=1e-12)
+    before = prev.stats.rejected_measurements
+    cmd = prev.update(0.1, meas(0.1), np.zeros((off.size + 3, 4)))
+    assert prev.stats.rejected_measurements == before + 1
+    assert np.all(np.isfinite(cmd.setpoint))
 
 
 @pytest.mark.parametrize("name", registry.names())

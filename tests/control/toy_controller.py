@@ -37,6 +37,8 @@ class ToyPAttitude:
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
+        if why is None and np.shape(reference) != (4,):  # it asks for no preview: only the reference now
+            why = f"reference of shape {np.shape(reference)}"
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}")
