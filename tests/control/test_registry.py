@@ -45,7 +45,7 @@ def test_the_conformance_test_covers_a_newly_registered_controller():
     name = toy_controller.NAME
     assert passed == {f"tests/control/test_contract.py::{t}[{name}]" for t in
                       ("test_contract", "test_bad_measurement_is_rejected_and_logged",
-                       "test_switches_are_applied_or_refused")}
+                       "test_switches_are_applied_or_refused", "test_preview_contract")}
 
 
 def test_a_registered_controller_flies_in_simulate_and_every_command_offers_it(toy):
