@@ -162,10 +162,10 @@ def _nb_fixed_step(pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: in
                    d: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, x0: np.ndarray,
                    z: np.ndarray, w: np.ndarray, ur: np.ndarray, kr: np.ndarray, delta: np.ndarray) -> int:
     """One fixed-model step without the QP solver: ``x0`` = x propagated through the delay pieces
-    (:func:`.delay._nb_propagate`), then :func:`_nb_shortcut` from x0 (with the preview ``kr``, ``delta``) and, if the unconstrained minimiser is
-    inside the rotor bounds, Tm's products :func:`_nb_input_rates` into ``ur``. Returns 0 (bounds violated
-    or non-finite: the QP solver is needed), 1 (``w`` optimal, ``ur`` finite), 2 (``w`` optimal, ``ur`` not
-    finite)."""
+    (:func:`.delay._nb_propagate`), then :func:`_nb_shortcut` from x0 (with the preview ``kr``, ``delta``) and,
+    if the unconstrained minimiser is inside the rotor bounds, Tm's products :func:`_nb_input_rates` into
+    ``ur``. Returns 0 (bounds violated or non-finite: the QP solver is needed), 1 (``w`` optimal, ``ur``
+    finite), 2 (``w`` optimal, ``ur`` not finite)."""
     _nb_propagate(pieces, x, ubuf, row0, x0)
     if not _nb_shortcut(k, x0, ref, d, lo, hi, z, w, kr, delta):
         return 0

@@ -312,8 +312,8 @@ class MpcPidController:
                 x0 = self.predictor.predict(prop, x, t_meas, t_s + self.input_delay_s)
             else:
                 x0 = x
-            res = self.mpc.solve(x0, ref if traj is None else traj, disturbance=dist, mode="fixed" if model is None else "relinearised",
-                                 model=model, u_ref=u_ref)
+            res = self.mpc.solve(x0, ref if traj is None else traj, disturbance=dist,
+                                 mode="fixed" if model is None else "relinearised", model=model, u_ref=u_ref)
         self._prev_x, self._prev_t = x, t_meas
         step_time = time.perf_counter() - t0
         deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
