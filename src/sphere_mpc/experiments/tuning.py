@@ -24,6 +24,7 @@ from ..atomic import atomic_write_text
 from ..params import Params
 from .runner import Trial
 from .studies import TABLE4_ROWS, ControllerSpec, StudyConfig, make_trial
+from .studies.common import tracking_scenario
 
 FAILED_COST = 90.0  # deg: what a diverged or failed training run costs
 FACTOR_RANGE = (0.2, 5.0)
@@ -33,8 +34,7 @@ AXIS = 0  # roll
 
 def training_scenario(cfg: StudyConfig) -> dict[str, Any]:
     """The Table IV baseline tracking scenario (the same cost the evaluation reports)."""
-    return {"kind": "tracking", "axis": "roll", "angle_deg": cfg.tracking_deg, "duration_s": cfg.tracking_s,
-            **TABLE4_ROWS["baseline"]}
+    return {**tracking_scenario(cfg), **TABLE4_ROWS["baseline"]}
 
 
 def gains_override(params: Params, factors: dict[str, float]) -> dict[str, Any]:

@@ -46,6 +46,9 @@ class ControllerSpec:
 
 PID = ControllerSpec("PID", "pid")
 MPC_PID = ControllerSpec("MPC-PID", "mpc-pid")
+#: the MPC-PID with its reference held over the horizon (the reading before issue 10; Algorithm 2 line 14 off)
+MPC_PID_NO_PREVIEW = ControllerSpec("MPC-PID, no preview", "mpc-pid", {"preview": False}, base="MPC-PID",
+                                    ablation=True)
 TUNED_LABEL = "PID (tuned)"
 
 
@@ -62,7 +65,12 @@ class StudyConfig:
     voltage_s: float = 60.0
     voltage_soc_initial: float = 0.35
     step_deg: float = 30.0
-    tracking_deg: float = 30.0  # tracking targets uniform in +-30 deg (the paper's 30 deg step)
+    tracking_deg: float = 30.0  # random-steps profile: targets uniform in +-30 deg (the paper's 30 deg step)
+    #: Table IV's trajectory (sim.scenarios: "fixed" = one 10-15 deg profile for every trial, "random-steps")
+    tracking_profile: str = "fixed"
+    #: seeded initial-state spread of the Table IV trials (SD per axis): the seeds vary it, noise and gusts
+    tracking_initial_attitude_sd_deg: float = 1.0
+    tracking_initial_rate_sd_deg_s: float = 5.0
     delay_steps: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
     delay_step_s: float = 0.010  # one outer-loop control period (100 Hz)
     fig8_delay_steps: int = 5
@@ -254,3 +262,11 @@ def claim_adder(rows: list[dict[str, Any]]):
         rows.append(claim_row(claim, ref, paper, set_name, ours, ok))
 
     return add
+
+
+def tracking_scenario(cfg: StudyConfig) -> dict[str, Any]:
+    """Table IV's baseline tracking scenario (TOML form): the configured profile on roll, seeded initial state."""
+    return {"kind": "tracking", "axis": "roll", "angle_deg": cfg.tracking_deg, "duration_s": cfg.tracking_s,
+            "tracking_profile": cfg.tracking_profile,
+            "initial_attitude_sd_deg": cfg.tracking_initial_attitude_sd_deg,
+            "initial_rate_sd_deg_s": cfg.tracking_initial_rate_sd_deg_s}

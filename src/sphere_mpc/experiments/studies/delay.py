@@ -10,6 +10,7 @@ from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
     MPC_PID,
+    MPC_PID_NO_PREVIEW,
     SEED_SINGLE,
     Context,
     ControllerSpec,
@@ -40,6 +41,7 @@ class DelayStudy(Study):
         self.fig8_specs = list(ctx.comparison(params))
         if "mpc-pid" in ctx.available:
             self.fig8_specs.append(NO_DELAY_COMPENSATION)
+            self.fig8_specs.append(MPC_PID_NO_PREVIEW)  # Fig. 8's "initial moments" need the preview: both readings
         self.fig9 = "mpc-pid" in ctx.available
 
     def scenario(self, steps: int) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
     MPC_PID,
+    MPC_PID_NO_PREVIEW,
     SEED_SINGLE,
     Context,
     ControllerSpec,
@@ -40,6 +41,7 @@ class StepStudy(Study):
         self.specs = ctx.comparison(params)
         if MPC_PID in self.specs:  # eq. 13 reading: DESIGN.md's first reading (1 step) beside our default (2)
             self.specs.append(LOOKAHEAD_1)
+            self.specs.append(MPC_PID_NO_PREVIEW)  # Algorithm 2 line 14 read as a held reference
 
     def scenario(self) -> dict[str, Any]:
         c = self.ctx.cfg

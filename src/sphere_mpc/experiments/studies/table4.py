@@ -13,6 +13,8 @@ from ...params import Params
 from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
+    MPC_PID,
+    MPC_PID_NO_PREVIEW,
     SEED_TABLE4,
     TUNED_LABEL,
     Context,
@@ -24,6 +26,7 @@ from .common import (
     make_trial,
     mean_sd,
     num,
+    tracking_scenario,
 )
 from .paper_values import PAPER_TABLE4, paper_table4_rows_mpc_pid_lower
 
@@ -48,16 +51,11 @@ class Table4Study(Study):
         super().__init__(ctx)
         self.params = params
         self.specs = ctx.comparison(params)
+        if any(s.label == MPC_PID.label for s in self.specs):  # both readings of Algorithm 2 line 14
+            self.specs.append(MPC_PID_NO_PREVIEW)
 
     def scenario(self, row: str) -> dict[str, Any]:
-        c = self.ctx.cfg
-        return {
-            "kind": "tracking",
-            "axis": "roll",
-            "angle_deg": c.tracking_deg,
-            "duration_s": c.tracking_s,
-            **TABLE4_ROWS[row],
-        }
+        return {**tracking_scenario(self.ctx.cfg), **TABLE4_ROWS[row]}
 
     def trials(self) -> list[Trial]:
         n = self.ctx.cfg.table4_trials
@@ -128,11 +126,17 @@ class Table4Study(Study):
         sec = Section(
             f"{self.title} [{self.params.name}]",
             [
-                f"{n} seeded tracking trials per row and controller (seeded random roll steps within ±"
-                f"{c.tracking_deg:g}°, {c.tracking_s:g} s each; the same seeds in every row and for "
-                "every controller). "
-                "Angle RMSE in degrees, mean ± SD over the trials (the SD is mostly the spread of the seeded "
-                "references; the paired columns take the per-seed difference, which removes it). Only the "
+                f"{n} seeded tracking trials per row and controller, {c.tracking_s:g} s each; the same seeds "
+                "in every row and for every controller. "
+                + (f"One fixed roll profile in every trial (10-15° steps, holds and ramps, as the paper's Figs. 12 "
+                   f"and 17); the seeds vary sensor noise, gusts and the initial state (attitude SD "
+                   f"{c.tracking_initial_attitude_sd_deg:g}°, rate SD {c.tracking_initial_rate_sd_deg_s:g}°/s "
+                   "per axis). " if c.tracking_profile == "fixed" else
+                   f"Seeded random roll steps within ±{c.tracking_deg:g}° (a different reference per seed). ")
+                + "'MPC-PID' sees the reference over its horizon (Algorithm 2 line 14); 'MPC-PID, no preview' "
+                "holds the current reference over the horizon (the other reading). "
+                "Angle RMSE in degrees, mean ± SD over the trials (the paired columns take the per-seed "
+                "difference, which removes what the seeds share). Only the "
                 "plant changes: drag and mass scale the "
                 "simulated vehicle, latency sits on the outer-loop link; the controllers keep the "
                 "nominal model. "

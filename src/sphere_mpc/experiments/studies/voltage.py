@@ -54,6 +54,7 @@ class VoltageStudy(Study):
             "angle_deg": 10.0,
             "duration_s": c.voltage_s,
             "tracking_hold_s": [2.0, 4.0],
+            "tracking_profile": "random-steps",  # its own seeded +-10 deg steps (the Table IV profile is not it)
             "battery_soc_initial": c.voltage_soc_initial,
         }
 
