@@ -75,6 +75,7 @@ def test_non_loopback_needs_allow_remote(capsys):
     ["sitl", "--udp", "nonsense"],
     ["fly", "--connect", "tcp:127.0.0.1:5"],
     ["fly", "--connect", "udp:127.0.0.1:5", "--duration-s", "-1"],
+    ["fly", "--connect", "udp:127.0.0.1:5", "--controller", "pid", "--no-preview"],  # the PID has no preview
 ])
 def test_bad_values(capsys, argv):
     assert main(argv) == 2

@@ -268,3 +268,32 @@ def test_measurement_age_compensation_cuts_overshoot_with_20ms_each_way(tmp_path
     assert res["measurement_age_ms_median"] == pytest.approx(21.0, abs=3.0)  # downlink 20 ms + waiting
     assert tel_new < 0.6 and true_new < 0.6, out
     assert tel_new < tel_old - 0.5 and true_new < true_old - 0.5, out
+
+
+@pytest.mark.parametrize("preview", [True, False])
+def test_fly_gives_the_mpc_the_scenarios_reference_over_its_horizon(preview):
+    """The ground station passes the controller the flown scenario's reference at the times it asks for (a ramp,
+    sampled as it is), or the reference now when its preview is off."""
+    from sphere_mpc.sim.scenarios import Reference, Segment
+
+    sitl, th, client = _udp_pair()
+    ctrl = make_controller("mpc-pid", PARAMS, preview=preview)
+    seen = []
+    real = ctrl.update
+    sc = Scenario(kind="hover", axis="roll", duration_s=1.0,
+                  reference=Reference(segments=(Segment("ramp", 1.0, 10.0),)))
+    try:
+        gs = GroundStation(FlyConfig(PARAMS, sc), client, ctrl)
+        gs.connect()  # its warm-up calls are not the flight's
+        ctrl.update = lambda t, m, r: seen.append((t, np.array(r), ctrl.preview_offsets_s.copy())) or real(t, m, r)
+        res = gs.fly()
+    finally:
+        stop_sitl(sitl, th)
+        client.close()
+    assert res["stop_reason"] == "completed" and len(seen) > 50
+    for t, r, off in seen:
+        if preview:
+            assert r.shape == (PARAMS.mpc.horizon, 4)
+            np.testing.assert_allclose(r[:, 1], np.radians(10.0) * np.minimum(t + off, 1.0), atol=1e-12)
+        else:
+            assert r.shape == (4,) and r[1] == pytest.approx(np.radians(10.0) * t, abs=1e-12)

@@ -450,7 +450,7 @@ class LinearMPC:
         self._fast = self._state_rows[0].size == 0
         # exact unconstrained minimiser in rotor-thrust space: w = -H^-1 f = K z
         self._k_stack = -np.linalg.solve(t["H"], self._g_stack)
-        self._k_ref: np.ndarray | None = None  # -H^-1 Fr, formed on the first preview that needs it
+        self._k_ref = -np.linalg.solve(t["H"], t["Fr"])  # the preview's departure from r_1 -> minimiser
         self._lo_scalar = float(self._f_lo.min())
         self._hi_scalar = float(self._f_hi.max())
         self._rate_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -619,8 +619,6 @@ class LinearMPC:
         delta = (reference - r1).reshape(-1)
         if not delta.any():
             return r1, _NO_KR, _NO_DELTA
-        if self._k_ref is None:
-            self._k_ref = -np.linalg.solve(self._fixed["H"], self._fixed["Fr"])
         return r1, self._k_ref, delta
 
     def preview_cost_terms(self, reference: np.ndarray) -> tuple:
