@@ -68,7 +68,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool 
                    help="default: step; tracking = Table IV's fixed 10-15 deg profile (tracking_profile in a "
                         "--scenario-file: fixed | random-steps)")
     p.add_argument("--axis", default=None, choices=AXES, help="default: roll")
-    p.add_argument("--angle-deg", type=float, default=None, help="step size / random-steps tracking amplitude (default 30)")
+    p.add_argument("--angle-deg", type=float, default=None,
+                   help="step size / random-steps tracking amplitude (default 30)")
     p.add_argument("--duration-s", type=float, default=None, help="default 5")
     p.add_argument("--latency-ms", type=float, default=None, help="command latency to the flight controller")
     p.add_argument("--loss", type=float, default=None, help="command packet loss probability in [0, 1)")
