@@ -46,7 +46,7 @@ from .tuning import GAIN_NAMES, TuningResult, save_tuning, tune_pid
 COMPARISON_SET = "paper-table2"
 #: the controllers the paper compares (registry names): each must build, or the run fails (a comparison with one
 #: side missing is not the paper's)
-KINDS = ("pid", "mpc-pid")
+KINDS = ("pid", "mpc-pid", "pid-ff")
 
 
 @dataclass

@@ -49,6 +49,8 @@ MPC_PID = ControllerSpec("MPC-PID", "mpc-pid")
 #: the MPC-PID with its reference held over the horizon (the reading before issue 10; Algorithm 2 line 14 off)
 MPC_PID_NO_PREVIEW = ControllerSpec("MPC-PID, no preview", "mpc-pid", {"preview": False}, base="MPC-PID",
                                     ablation=True)
+#: the Table III PID given what the preview gives the MPC, in a PID's form (registry ``pid-ff``): not the paper's
+PID_FF = ControllerSpec("PID, reference feedforward", "pid-ff")
 TUNED_LABEL = "PID (tuned)"
 
 
@@ -189,7 +191,8 @@ def _plt():
 
 
 COLORS = {"PID": "tab:red", TUNED_LABEL: "tab:orange", "MPC-PID": "tab:blue",
-          "MPC-PID, Tm look-ahead 1 step": "tab:purple"}
+          "MPC-PID, Tm look-ahead 1 step": "tab:purple", "MPC-PID, no preview": "tab:cyan",
+          "PID, reference feedforward": "tab:brown"}
 
 
 def _color(label: str) -> str | None:

@@ -15,6 +15,7 @@ from ..runner import Trial
 from .common import (
     MPC_PID,
     MPC_PID_NO_PREVIEW,
+    PID_FF,
     SEED_TABLE4,
     TUNED_LABEL,
     Context,
@@ -53,6 +54,8 @@ class Table4Study(Study):
         self.specs = ctx.comparison(params)
         if any(s.label == MPC_PID.label for s in self.specs):  # both readings of Algorithm 2 line 14
             self.specs.append(MPC_PID_NO_PREVIEW)
+        if PID_FF.kind in ctx.available:  # the PID with the same knowledge of the future reference
+            self.specs.append(PID_FF)
 
     def scenario(self, row: str) -> dict[str, Any]:
         return {**tracking_scenario(self.ctx.cfg), **TABLE4_ROWS[row]}
@@ -134,7 +137,9 @@ class Table4Study(Study):
                    "per axis). " if c.tracking_profile == "fixed" else
                    f"Seeded random roll steps within ±{c.tracking_deg:g}° (a different reference per seed). ")
                 + "'MPC-PID' sees the reference over its horizon (Algorithm 2 line 14); 'MPC-PID, no preview' "
-                "holds the current reference over the horizon (the other reading). "
+                "holds the current reference over the horizon (the other reading); 'PID, reference feedforward' is the "
+                "Table III PID given the future reference in a PID's form (setpoint advanced by the latency, the "
+                "reference's rate as a rate feedforward; not in the paper). "
                 "Angle RMSE in degrees, mean ± SD over the trials (the paired columns take the per-seed "
                 "difference, which removes what the seeds share). Only the "
                 "plant changes: drag and mass scale the "
