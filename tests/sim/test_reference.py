@@ -142,3 +142,15 @@ def test_bad_scenario_fields_are_config_errors():
         Scenario(kind="tracking", tracking_profile="zigzag")
     with pytest.raises(ConfigError, match="initial_attitude_sd_deg"):
         Scenario(initial_attitude_sd_deg=-1.0)
+
+
+def test_the_readme_reference_example_loads():
+    """README's scenario-file example is a valid file (the docs cannot drift from the format)."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    sc = Scenario.from_dict(tomllib.loads(block)["scenario"])
+    np.testing.assert_allclose(np.degrees(sc.reference_at(np.array([0.5, 1.0, 1.5]))[:, 1]),
+                               [5.0, 10.0, 10.0 + 5.0 * math.sin(2 * math.pi * 0.5 * 0.5)], atol=1e-9)
