@@ -11,8 +11,8 @@ Preview (Algorithm 2 line 14, ``rbar``): a controller names the future times it 
 ``set_input_delay``, which may move them). Empty: it wants the reference now only. The caller (the simulator,
 the ground station) then passes ``update`` a ``(K, 4)`` array whose row k is the reference at
 ``t_s + preview_offsets_s[k]`` (yaw continuous over the rows, not wrapped); a ``(4,)`` reference always stays
-valid and means "this value, held over the
-whole future". :func:`preview_offsets` reads the attribute of any controller (empty where it has none).
+valid and means "this value, held over the whole future". :func:`preview_offsets` reads the attribute of any
+controller (empty where it has none).
 
 Conventions: SI units, radians; Euler angles are ZYX (yaw, pitch, roll) of the body-to-world rotation,
 given as ``[roll, pitch, yaw]``; body rates ``[p, q, r]`` in the body frame; z up (altitude).
