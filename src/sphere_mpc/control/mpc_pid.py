@@ -7,7 +7,9 @@ Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
    prediction from the previous measurement under the commands in effect (:mod:`.disturbance`);
 3. delay compensation (eq. 8-11): predict the state at the moment the new command takes effect
    (:mod:`.delay`); without it the MPC starts from the measured state;
-4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
+4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) for the reference over the horizon (``preview``,
+   Algorithm 2 line 14: rows at ``t + lead + (k+1) step``, :attr:`preview_offsets_s`; else the current
+   reference held) with the fixed hover model, or re-linearised at
    the measured state (Algorithm 2 line 5) with its affine term; by default without the first-order
    lift-vs-attitude coupling of the z row (``relin_lift_coupling``: with Table III weights the MPC
    otherwise uses the attitude as its altitude actuator; docs/paper-notes.md);
@@ -131,7 +133,9 @@ class MpcPidController:
     ``fused`` (fixed model only; the re-linearised mode always takes the separate steps): run detector, delay
     prediction, unconstrained shortcut, Tm and the command as one compiled call (same numbers, tested). False
     takes the separate Python steps (``predictor.predict``, ``mpc.solve``): set it to replace or wrap them,
-    e.g. in a test. Implements :class:`~sphere_mpc.control.base.Controller`.
+    e.g. in a test. ``preview`` (registry switch, default on): ask for the reference over the horizon
+    (:attr:`preview_offsets_s`); off: an empty request, the current reference held over the horizon (the
+    reading before issue 10). Implements :class:`~sphere_mpc.control.base.Controller`.
     """
 
     def __init__(self, params: Params, variant: str = "mpc-pid", *, delay_compensation: bool | None = None,
