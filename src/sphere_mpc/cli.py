@@ -64,9 +64,12 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool 
         p.add_argument("--controller", default="pid", choices=registry.names(),
                        help="outer controller: " + "; ".join(f"{e.name}: {e.description}"
                                                              for e in map(registry.entry, registry.names())))
-    p.add_argument("--scenario", default=None, choices=KINDS, help="default: step")
+    p.add_argument("--scenario", default=None, choices=KINDS,
+                   help="default: step; tracking = Table IV's fixed 10-15 deg profile (tracking_profile in a "
+                        "--scenario-file: fixed | random-steps)")
     p.add_argument("--axis", default=None, choices=AXES, help="default: roll")
-    p.add_argument("--angle-deg", type=float, default=None, help="step size / tracking amplitude (default 30)")
+    p.add_argument("--angle-deg", type=float, default=None,
+                   help="step size / random-steps tracking amplitude (default 30)")
     p.add_argument("--duration-s", type=float, default=None, help="default 5")
     p.add_argument("--latency-ms", type=float, default=None, help="command latency to the flight controller")
     p.add_argument("--loss", type=float, default=None, help="command packet loss probability in [0, 1)")
@@ -80,11 +83,15 @@ def add_switch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-suppression", action="store_true", help="MPC: no disturbance suppression (Alg. 2)")
     p.add_argument("--no-voltage-comp", action="store_true", help="flight controller: no eq. 12 compensation")
     p.add_argument("--relinearize", action="store_true", help="MPC: re-linearise every cycle (Alg. 2 line 5)")
+    p.add_argument("--no-preview", action="store_true",
+                   help="MPC: hold the current reference over the horizon (default: the reference's preview, "
+                        "Alg. 2 line 14)")
 
 
 #: switch -> (flag, the value the flag sets)
 SWITCH_FLAGS = {"delay_compensation": ("--no-delay-comp", False), "suppression": ("--no-suppression", False),
-                "voltage_compensation": ("--no-voltage-comp", False), "relinearize": ("--relinearize", True)}
+                "voltage_compensation": ("--no-voltage-comp", False), "relinearize": ("--relinearize", True),
+                "preview": ("--no-preview", False)}
 
 
 def switches_from_args(args: argparse.Namespace, params, accepted: tuple[str, ...] | None = None) -> dict:
@@ -102,7 +109,7 @@ def switches_from_args(args: argparse.Namespace, params, accepted: tuple[str, ..
                 raise ConfigError(f"{flag} does not apply to controller '{args.controller}' "
                                   f"(its switches: {', '.join(accepted) or 'none'})")
             continue
-        out[name] = value if given else getattr(m, name)
+        out[name] = value if given else getattr(m, name, True)  # no params field (preview): on
     return out
 
 

@@ -45,7 +45,7 @@ def test_the_conformance_test_covers_a_newly_registered_controller():
     name = toy_controller.NAME
     assert passed == {f"tests/control/test_contract.py::{t}[{name}]" for t in
                       ("test_contract", "test_bad_measurement_is_rejected_and_logged",
-                       "test_switches_are_applied_or_refused")}
+                       "test_switches_are_applied_or_refused", "test_preview_contract")}
 
 
 def test_a_registered_controller_flies_in_simulate_and_every_command_offers_it(toy):
@@ -86,7 +86,7 @@ def test_registry_refuses_what_it_cannot_honour(toy):
     with pytest.raises(ConfigError, match="unknown switch"):
         registry.register("other", toy_controller.ToyPAttitude, switches=("warp_drive",), description="x")
     assert "other" not in registry.names()
-    with pytest.raises(ConfigError, match="unknown controller 'lqr' \\(known: pid, mpc, mpc-pid, toy"):
+    with pytest.raises(ConfigError, match="unknown controller 'lqr' \\(known: pid, mpc, mpc-pid, .*toy"):
         make_controller("lqr", Params())
     with pytest.raises(ConfigError, match="controller 'pid' has no switch suppression \\(it accepts: "
                                           "voltage_compensation\\)"):

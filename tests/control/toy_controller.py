@@ -23,6 +23,7 @@ class ToyPAttitude:
         self.params = params
         self.inner_rate_gains = params.pid.rate_gains  # the flight controller's rate PID flies our rates
         self.voltage_compensation = voltage_compensation
+        self.preview_offsets_s = np.zeros(0)  # no preview: it wants the reference now only
         self.stats = ControllerStats()
         self._hover = Command(CommandMode.RATES, np.zeros(3), params.vehicle.hover_thrust_n)
         self._last = self._hover
@@ -36,6 +37,8 @@ class ToyPAttitude:
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
+        if why is None and np.shape(reference) != (4,):  # it asks for no preview: only the reference now
+            why = f"reference of shape {np.shape(reference)}"
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}")
