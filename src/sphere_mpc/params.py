@@ -320,7 +320,11 @@ class MpcParams:
     suppression: bool = True  # Algorithm 2 disturbance suppression
     relinearize: bool = False  # Algorithm 2 line 5 re-linearises every cycle
     voltage_compensation: bool = True  # eq. 12 with the measured voltage
-    disturbance_threshold: float = 0.5  # Th on |measured - predicted| per cycle, rad/s (and m/s for z-rate)
+    # Th (Algorithm 2): |measured - predicted| / cycle above which a channel's estimate is replaced, as an
+    # unexplained acceleration. Default: 4 standard deviations of the residual in undisturbed seeded flight with
+    # sensor noise on (experiments/threshold.py recomputes it; the numbers are in docs/paper-notes.md).
+    disturbance_threshold_rad_s2: float = 12.8  # body-rate channels p, q, r
+    disturbance_threshold_z_m_s2: float = 3.2  # z-rate channel
     disturbance_gain: float = 0.1  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
     disturbance_decay: float = 0.8  # per-cycle decay of the held estimate once below Th
     # eq. 13 Tm: desired body rate = the rate the MPC plan reaches this many prediction steps ahead. Two steps
@@ -343,7 +347,7 @@ class MpcParams:
             raise ConfigError("mpc.wq and mpc.wr must have four entries")
         for w in (*self.wq, *self.wr):
             _non_negative("mpc weight", w)
-        for name in ("disturbance_threshold", "disturbance_gain"):
+        for name in ("disturbance_threshold_rad_s2", "disturbance_threshold_z_m_s2", "disturbance_gain"):
             _non_negative(f"mpc.{name}", getattr(self, name))
         if not 0.0 <= self.disturbance_decay < 1.0:
             raise ConfigError(f"mpc.disturbance_decay must be in [0, 1), got {self.disturbance_decay!r}")

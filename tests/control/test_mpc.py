@@ -48,15 +48,17 @@ def test_prediction_matrices_match_brute_force_rollout():
 
 
 def cvxpy_reference(params: Params, model, x0, ref, dist=None, u_ref=None, terminal_p=None, horizon=None,
-                    rotor=True, angle_limit=None, rate_limit=None, with_cost=False):
+                    rotor=True, angle_limit=None, rate_limit=None, with_cost=False, d_decay=None):
     """The same MPC posed independently (states as variables, wrench inputs, mixer constraints); with
-    ``with_cost`` also its optimal objective (Algorithm 1's J, constants included)."""
+    ``with_cost`` also its optimal objective (Algorithm 1's J, constants included). The disturbance of step k is
+    ``dist * d_decay**k`` (default Algorithm 2's detector decay per step)."""
     mp = params.mpc
     n = horizon or mp.horizon
     w = np.diag(np.square(mp.wq))
     r = np.diag(np.square(mp.wr))
     ur = np.array([params.vehicle.hover_thrust_n, 0, 0, 0]) if u_ref is None else u_ref
     dd = disturbance_matrix() @ (np.zeros(4) if dist is None else dist)
+    rho = mp.disturbance_decay ** (mp.step_s * params.timing.outer_rate_hz) if d_decay is None else d_decay
     ref = np.tile(ref, (n, 1)) if np.ndim(ref) == 1 else ref
     x = cp.Variable((n + 1, 8))
     u = cp.Variable((n, 4))
@@ -64,7 +66,7 @@ def cvxpy_reference(params: Params, model, x0, ref, dist=None, u_ref=None, termi
     cons = [x[0] == x0]
     cost = 0
     for k in range(n):
-        cons.append(x[k + 1] == model.A @ x[k] + model.B @ u[k] + model.offset + dd)
+        cons.append(x[k + 1] == model.A @ x[k] + model.B @ u[k] + model.offset + dd * rho ** k)
         if rotor:
             cons += [g @ u[k] >= lo, g @ u[k] <= hi]
         if angle_limit is not None:
@@ -198,7 +200,7 @@ def test_block_toeplitz_condensing_equals_dense_qp_terms():
         nu = 4 * mpc.horizon
         h, f = np.empty((nu, nu)), np.empty(nu)
         _nb_condense(model.A, model.B @ mpc.M, model.offset, mpc.E @ d, x0, ref, np.diag(mpc.W).copy(),
-                     mpc.M.T @ mpc.R @ mpc.M, mpc.M.T @ mpc.R @ u_lin, mpc.horizon, h, f)
+                     mpc.M.T @ mpc.R @ mpc.M, mpc.M.T @ mpc.R @ u_lin, mpc.horizon, h, f, mpc.d_decay)
         np.testing.assert_allclose(h, t["H"], rtol=1e-10, atol=1e-9 * np.abs(t["H"]).max())
         np.testing.assert_allclose(f, f_dense, rtol=1e-10, atol=1e-9 * np.abs(f_dense).max())
         np.testing.assert_array_equal(h, h.T)

@@ -38,6 +38,9 @@ class Measurement(NamedTuple):
     z_m: float  # altitude, up
     vz_m_s: float  # vertical rate, up
     voltage_v: float  # battery voltage
+    #: (3,) body torques the flight controller's rate loop (or the torque pass-through) applied last, N m; None when
+    #: not reported (Algorithm 2's residual then falls back to the MPC's planned torques)
+    applied_torque_nm: np.ndarray | None = None
 
     def problem(self, max_angle_rad: float = math.pi, max_rate_rad_s: float = 50.0) -> str | None:
         """Why this measurement must not be used (non-finite or out of range), or None if it is fine."""

@@ -5,8 +5,11 @@ Over ``N`` steps of the absolute affine model ``x[k+1] = A x[k] + B u[k] + Dd d 
     X = [x_1; ...; x_N] = Tbar x_0 + Sbar U + Sdbar d + sbar
     Tbar = [A; A^2; ...; A^N]        (8N x 8)
     Sbar[i, j] = A^(i-j) B, i >= j   (8N x 4N, block lower triangular)
-    Sdbar[i]  = sum_{k<i} A^k Dd     (8N x 4: the same disturbance in every step)
+    Sdbar[i]  = sum_{k<=i} A^(i-k) Dd rho^k   (8N x 4: step k's disturbance is d rho^k)
     sbar[i]   = sum_{k<i} A^k o      (8N)
+
+``rho`` (``d_decay``) is the disturbance estimate's decay per prediction step (Algorithm 2's detector decays
+it per control cycle, :mod:`.disturbance`); ``rho = 1`` holds it over the horizon.
 
 :func:`dense_qp_terms` forms the QP's Hessian and linear-term matrices from these (any reference, optional
 terminal weight); :func:`_nb_condense` forms ``H`` and ``f`` for one held reference directly from the
@@ -43,8 +46,9 @@ class PredictionMatrices:
 
 
 def prediction_matrices(a: np.ndarray, b: np.ndarray, dd: np.ndarray, offset: np.ndarray,
-                        horizon: int) -> PredictionMatrices:
-    """Build Tbar, Sbar, Sdbar, sbar for ``x+ = A x + B u + Dd d + offset`` over ``horizon`` steps."""
+                        horizon: int, d_decay: float = 1.0) -> PredictionMatrices:
+    """Build Tbar, Sbar, Sdbar, sbar for ``x[k+1] = A x[k] + B u[k] + Dd d d_decay**k + offset`` over ``horizon``
+    steps."""
     n, m = b.shape
     big_n = horizon
     powers = np.empty((big_n + 1, n, n))
@@ -57,24 +61,29 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, dd: np.ndarray, offset: np
     idx = np.arange(big_n)[:, None] - np.arange(big_n)[None, :]
     idx = np.where(idx >= 0, idx, big_n)
     sbar = ab[idx].transpose(0, 2, 1, 3).reshape(big_n * n, big_n * m)
-    sdbar = (psum @ dd).reshape(big_n * n, dd.shape[1])
+    sd = np.empty((big_n, n, dd.shape[1]))
+    sd[0] = dd
+    for k in range(1, big_n):  # Sd_k = A Sd_(k-1) + rho^k Dd
+        sd[k] = a @ sd[k - 1] + d_decay ** k * dd
+    sdbar = sd.reshape(big_n * n, dd.shape[1])
     s_off = (psum @ offset).reshape(big_n * n)
     return PredictionMatrices(Tbar=tbar, Sbar=sbar, Sdbar=sdbar, sbar=s_off)
 
 
 def dense_qp_terms(a: np.ndarray, b_w: np.ndarray, e: np.ndarray, offset: np.ndarray, horizon: int,
                    w_stack: np.ndarray, rw_blk: np.ndarray, ur_term: np.ndarray,
-                   p_terminal: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                   p_terminal: np.ndarray | None = None, d_decay: float = 1.0) -> dict[str, np.ndarray]:
     """Hessian and linear-term matrices of the condensed QP in rotor-thrust space.
 
     ``b_w = B M`` (rotor thrusts in), ``e`` the disturbance input matrix, ``w_stack (4N,)`` the output weights
     of every stage (the last stage zero when ``p_terminal`` weights x_N instead), ``rw_blk = I kron M'RM``,
     ``ur_term = M'R u_r``. Stage costs act on the outputs only (``Q = C' W C``), so they are formed from the
     output rows ``Sy = (I_N kron C) Sbar``; the optional terminal weight P acts on the full x_N.
-    ``f = Fx x + Fr r (or Fr_held r) + Fd d + f0``; ``S, T, Sd, sc`` the prediction matrices; ``P`` as given.
+    ``f = Fx x + Fr r (or Fr_held r) + Fd d + f0``; ``S, T, Sd, sc`` the prediction matrices (``d_decay`` as in
+    :func:`prediction_matrices`); ``P`` as given.
     """
     big_n, n, ny = horizon, N_STATES, N_OUTPUTS
-    pm = prediction_matrices(a, b_w, e, offset, big_n)
+    pm = prediction_matrices(a, b_w, e, offset, big_n, d_decay)
     s = pm.Sbar  # (8N, 4N) in rotor-thrust space
     nu = s.shape[1]
     rows = (np.arange(big_n)[:, None] * N_STATES + np.arange(N_OUTPUTS)[None, :]).ravel()
@@ -111,14 +120,14 @@ def dense_qp_terms(a: np.ndarray, b_w: np.ndarray, e: np.ndarray, offset: np.nda
 @numba.njit(cache=True)
 def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.ndarray, x: np.ndarray,
                  ref: np.ndarray, wq: np.ndarray, rw: np.ndarray, ur_term: np.ndarray, horizon: int,
-                 h: np.ndarray, f: np.ndarray) -> None:
+                 h: np.ndarray, f: np.ndarray, d_decay: float) -> None:
     """Re-linearised QP data for a held reference, stage costs on the outputs only (no terminal cost).
 
     With ``G_k = C A^k Bw`` (4x4, C = [I4 0]) the output rows of Sbar are block Toeplitz,
     ``Sy[k, j] = G_(k-j)`` (k >= j), so ``H = 2 (Sy' W Sy + Rw)`` has blocks (i >= j)
     ``H_ij = 2 sum_{l=0}^{N-1-i} G_l' W G_(l+i-j) (+ 2 Rw on the diagonal)``: cumulative sums over l, O(N^2)
     4x4 products instead of the O(N^3) dense product. ``f = 2 Sy' W (y_free - r) - 2 (I kron M'R) u_r``
-    with ``y_free`` the outputs of the free response ``x+ = A x + dvec + offset`` from x.
+    with ``y_free`` the outputs of the free response ``x[k+1] = A x[k] + dvec d_decay**k + offset`` from x.
     Fills ``h (4N x 4N)`` and ``f (4N,)``.
     """
     n = a.shape[0]
@@ -146,13 +155,15 @@ def _nb_condense(a: np.ndarray, bw: np.ndarray, offset: np.ndarray, dvec: np.nda
     e = np.zeros((big_n, 4))
     xf = x.copy()
     xn = np.empty(n)
+    dk = 1.0
     for k in range(big_n):
         for i in range(n):
-            s = offset[i] + dvec[i]
+            s = offset[i] + dvec[i] * dk
             for l in range(n):
                 s += a[i, l] * xf[l]
             xn[i] = s
         xf[:] = xn
+        dk *= d_decay
         for i in range(4):
             e[k, i] = wq[i] * (xf[i] - ref[i])  # W e_k (W diagonal)
     # f_j = 2 sum_{k >= j} G_(k-j)' W e_k - 2 ur_term

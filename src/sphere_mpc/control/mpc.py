@@ -1,9 +1,9 @@
 """Condensed constrained linear MPC (paper Algorithm 1) solved by DAQP (dense dual active set).
 
 Prediction (Algorithm 1 lines 7-22) over ``N`` steps of ``dt`` with the absolute affine model
-``x[k+1] = A x[k] + B u[k] + Dd d + o`` (``o`` = the model's ``offset``, gravity at hover; ``Dd d`` the
-disturbance term of Algorithm 2), condensed to ``X = Tbar x_0 + Sbar U + Sdbar d + sbar``
-(:mod:`.condensing`); the QP is solved by DAQP through :mod:`.qp`.
+``x[k+1] = A x[k] + B u[k] + Dd d rho^k + o`` (``o`` = the model's ``offset``, gravity at hover; ``Dd d`` the
+disturbance term of Algorithm 2, decaying by ``rho`` per step as the detector's estimate does), condensed to
+``X = Tbar x_0 + Sbar U + Sdbar d + sbar`` (:mod:`.condensing`); the QP is solved by DAQP through :mod:`.qp`.
 
 Cost (Algorithm 1 lines 4-6, 26-29; ``Q = C' Wq' Wq C``, ``R = Wr' Wr``, radians, squared as written)::
 
@@ -123,14 +123,16 @@ def _nb_input_rates(pz: np.ndarray, pw: np.ndarray, z: np.ndarray, w: np.ndarray
 
 @numba.njit(cache=True)
 def _nb_rollout_input_rates(a: np.ndarray, bw: np.ndarray, off: np.ndarray, dvec: np.ndarray, x0: np.ndarray,
-                            w: np.ndarray, mix: np.ndarray, k: int, out: np.ndarray) -> None:
-    """``out = [M w_0 (4); rates of x_(k+1) (3)]`` for ``x+ = A x + Bw w_j + off + dvec`` minus the rates of the
-    disturbance-only response ``x+ = A x + dvec`` from 0 (Tm excludes the disturbance term), shape (7,)."""
+                            w: np.ndarray, mix: np.ndarray, k: int, out: np.ndarray, d_decay: float) -> None:
+    """``out = [M w_0 (4); rates of x_(k+1) (3)]`` for ``x[j+1] = A x[j] + Bw w_j + off + dvec rho^j`` minus the
+    rates of the disturbance-only response ``x[j+1] = A x[j] + dvec rho^j`` from 0 (Tm excludes the disturbance
+    term), ``rho = d_decay``, shape (7,)."""
     n = x0.shape[0]
     xf = x0.copy()
     xd = np.zeros(n)
     nf = np.empty(n)
     nd = np.empty(n)
+    dk = 1.0
     for step in range(k + 1):
         for i in range(n):
             s = 0.0
@@ -141,10 +143,11 @@ def _nb_rollout_input_rates(a: np.ndarray, bw: np.ndarray, off: np.ndarray, dvec
             u = 0.0
             for q in range(4):
                 u += bw[i, q] * w[4 * step + q]
-            nf[i] = s + (u + off[i] + dvec[i])
-            nd[i] = sd + dvec[i]
+            nf[i] = s + (u + off[i] + dvec[i] * dk)
+            nd[i] = sd + dvec[i] * dk
         xf[:] = nf
         xd[:] = nd
+        dk *= d_decay
     for i in range(4):
         s = 0.0
         for q in range(4):
@@ -185,9 +188,9 @@ def _warm_up_kernels() -> None:
     _nb_shortcut(np.zeros((nu, 17)), np.zeros(n), np.zeros(4), np.zeros(4), 0.0, 1.0, z, w)
     _nb_input_rates(np.zeros((7, 17)), np.zeros((7, nu)), z, w, out)
     a, bw = np.eye(n), np.zeros((n, 4))
-    _nb_rollout_input_rates(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), w, np.eye(4), 0, out)
+    _nb_rollout_input_rates(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), w, np.eye(4), 0, out, 1.0)
     _nb_condense(a, bw, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4), np.ones(4), np.eye(4), np.zeros(4), 2,
-                 np.empty((nu, nu)), np.empty(nu))
+                 np.empty((nu, nu)), np.empty(nu), 1.0)
     zoh(np.zeros((n, n)), np.zeros((n, 4)), 0.01, np.zeros(n))  # the compiled expm behind every ZOH
     _nb_fixed_step(_NO_PIECES, np.zeros(n), np.zeros((1, 4)), 0, np.zeros((nu, 17)), np.zeros(4), np.zeros(4), 0.0, 1.0,
                    np.zeros((7, 17)), np.zeros((7, nu)), np.empty(n), z, w, out)
@@ -232,11 +235,12 @@ class MpcResult:
     #   ("fixed", mpc, w, z): fixed model, states = [T 0 Sd sc] z + S w
     #   ("rollout", mpc, w, A, Bw, offset, dvec, x0): a re-linearised model, states by rolling out
     def _rollout(self, steps: int, with_input: bool = True) -> np.ndarray:
-        _, _, w, a, bw, off, dvec, x0 = self._src
+        _, mpc, w, a, bw, off, dvec, x0 = self._src
         x = x0.copy() if with_input else np.zeros_like(x0)
         out = np.empty((steps, N_STATES))
         for k in range(steps):
-            x = a.dot(x) + (bw.dot(w[4 * k:4 * k + 4]) + off + dvec if with_input else dvec)
+            dk = dvec * mpc.d_decay ** k
+            x = a.dot(x) + (bw.dot(w[4 * k:4 * k + 4]) + off + dk if with_input else dk)
             out[k] = x
         return out
 
@@ -286,7 +290,7 @@ class MpcResult:
         if self._states is None and self._src is not None and self._src[0] == "rollout":
             _, mpc, w, a, bw, off, dvec, x0 = self._src
             out = np.empty(7)
-            _nb_rollout_input_rates(a, bw, off, dvec, x0, w, mpc.M, k, out)
+            _nb_rollout_input_rates(a, bw, off, dvec, x0, w, mpc.M, k, out, mpc.d_decay)
             return out
         return np.concatenate([self.first_input(), self.rates_at(k, include_disturbance=False)])
 
@@ -337,11 +341,15 @@ class LinearMPC:
         Override the ``params.mpc`` values.
     rotor_constraints : bool
         Per-rotor thrust limits on (default) or off (unconstrained QP, except soft state bounds).
+    disturbance_decay_per_step : float, optional
+        ``rho``: the disturbance term of step k is ``d rho^k`` (:mod:`.condensing`). Default: Algorithm 2's
+        detector model, ``mpc.disturbance_decay ** (step / control period)``; 1 holds it constant.
     """
 
     def __init__(self, params: Params, model: DiscreteModel | None = None, *, horizon: int | None = None,
                  terminal_cost: bool | None = None, angle_limit_rad: float | None = None,
-                 rate_limit_rad_s: float | None = None, rotor_constraints: bool = True) -> None:
+                 rate_limit_rad_s: float | None = None, rotor_constraints: bool = True,
+                 disturbance_decay_per_step: float | None = None) -> None:
         mp = params.mpc
         self.params = params
         self.horizon = int(mp.horizon if horizon is None else horizon)
@@ -353,6 +361,11 @@ class LinearMPC:
         self.rotor_constraints = rotor_constraints
         self.model = hover_model(params, mp.step_s) if model is None else model
         self.step_s = self.model.dt_s
+        if disturbance_decay_per_step is None:
+            disturbance_decay_per_step = mp.disturbance_decay ** (self.step_s * params.timing.outer_rate_hz)
+        if not 0.0 <= disturbance_decay_per_step <= 1.0:
+            raise ConfigError(f"disturbance decay per step must be in [0, 1], got {disturbance_decay_per_step!r}")
+        self.d_decay = float(disturbance_decay_per_step)
         v = params.vehicle
         wq = np.asarray(mp.wq, dtype=float)
         wr = np.asarray(mp.wr, dtype=float)
@@ -401,15 +414,16 @@ class LinearMPC:
         return solve_discrete_are(model.A, model.B, self.Q, self.R)
 
     def prediction(self, model: DiscreteModel | None = None) -> PredictionMatrices:
-        """Tbar, Sbar, Sdbar (for ``Dd = E``, unit disturbance gain) and sbar of ``model`` (u-space)."""
+        """Tbar, Sbar, Sdbar (for ``Dd = E``, unit disturbance gain, decay ``d_decay``) and sbar of ``model``
+        (u-space)."""
         model = self.model if model is None else model
-        return prediction_matrices(model.A, model.B, self.E, model.offset, self.horizon)
+        return prediction_matrices(model.A, model.B, self.E, model.offset, self.horizon, self.d_decay)
 
     def _qp_terms(self, model: DiscreteModel, u_ref: np.ndarray) -> dict[str, np.ndarray]:
         """Hessian and linear-term matrices in rotor-thrust space for ``model`` (:func:`.dense_qp_terms`)."""
         p = self.terminal_weight(model) if self.terminal_cost else None
         return dense_qp_terms(model.A, model.B @ self.M, self.E, model.offset, self.horizon, self._w_stack,
-                              self._rw_blk, self.M.T @ self.R @ u_ref, p)
+                              self._rw_blk, self.M.T @ self.R @ u_ref, p, self.d_decay)
 
     @property
     def iter_limit(self) -> int:
@@ -476,9 +490,10 @@ class LinearMPC:
               u_ref: np.ndarray | None = None) -> MpcResult:
         """Solve the QP from state ``x (8,)`` for ``reference`` ((4,) held, or (N, 4): r_1..r_N).
 
-        ``disturbance (4,)``: Algorithm 2's ``Dd d`` per prediction step on [z_dot, p, q, r] (already
-        scaled by Dvalue). ``mode``: ``"fixed"`` (the model the MPC was built with, its QP factored once) or
-        ``"relinearised"`` (the QP of ``model``, rebuilt every call; ``model`` required). ``u_ref``: input
+        ``disturbance (4,)``: Algorithm 2's ``Dd d`` of the first prediction step on [z_dot, p, q, r] (already
+        scaled by Dvalue); step k gets ``d * d_decay**k``. ``mode``: ``"fixed"`` (the model the MPC was built
+        with, its QP factored once) or ``"relinearised"`` (the QP of ``model``, rebuilt every call; ``model``
+        required). ``u_ref``: input
         reference (default hover thrust m g, zero torques; another one only when re-linearised). A mode that
         does not match ``model``/``u_ref`` is a :class:`ConfigError`. Never raises on solver trouble: ``ok``
         is False and ``status`` says why.
@@ -620,7 +635,7 @@ class LinearMPC:
         f = np.empty(nu)
         # the same QP as _qp_terms (tested), condensed by the compiled block-Toeplitz kernel
         _nb_condense(a, bw, offset, dvec, x, ref, self._wq_diag, self._rw_small, self._mrm.dot(u_ref),
-                     self.horizon, h, f)
+                     self.horizon, h, f, self.d_decay)
         src_tail = (a, bw, offset, dvec, x)
         cost_terms = (self._w_stack, self.R, ref.copy(), u_ref.copy(), None)  # copies: J is formed later
         # H = L L' (LAPACK). Unconstrained minimiser first; if it violates a bound, DAQP solves the QP in

@@ -4,7 +4,9 @@ Each outer cycle (100 Hz, ``timing.outer_rate_hz``):
 
 1. reject a bad measurement (``Measurement.problem()``): count, log, hold the previous command;
 2. disturbance detector (Algorithm 2): residual of the measured z-rate / body rates against their
-   prediction from the previous measurement under the commands in effect (:mod:`.disturbance`);
+   prediction from the previous measurement under the thrust in effect and the torques the flight controller
+   applied (``Measurement.applied_torque_nm``, mean of the previous and the current report; the MPC's planned
+   torques when it is not reported), per second of the window (:mod:`.disturbance`);
 3. delay compensation (eq. 8-11): predict the state at the moment the new command takes effect
    (:mod:`.delay`); without it the MPC starts from the measured state;
 4. condensed MPC (Algorithm 1, :class:`.mpc.LinearMPC`) with the fixed hover model, or re-linearised at
@@ -42,7 +44,7 @@ from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
 from .base import Command, CommandMode, ControllerStats, Measurement
 from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator, _nb_propagate
-from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect
+from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect, thresholds
 from .mpc import LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
 from .pid import wrap_angle
 
@@ -71,24 +73,25 @@ def _nb_command(u0: np.ndarray, rates: np.ndarray, x_at: np.ndarray, terms: np.n
 
 
 @numba.njit(cache=True)
-def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_row0: int, prev_x: np.ndarray, estimate: np.ndarray,
-                   fired: np.ndarray, threshold: float, decay: float, active: bool, dist_scale: float,
+def _nb_outer_step(detect: bool, det_pieces: np.ndarray, det_ubuf: np.ndarray, det_row0: int, prev_x: np.ndarray,
+                   inv_window_s: float, res: np.ndarray, estimate: np.ndarray, fired: np.ndarray,
+                   threshold: np.ndarray, decay: float, active: bool, dist_scale: float,
                    pieces: np.ndarray, x: np.ndarray, ubuf: np.ndarray, row0: int, k_stack: np.ndarray,
                    ref: np.ndarray, lo: float, hi: float, pz: np.ndarray, pw: np.ndarray, cmd_terms: np.ndarray,
                    rates_mode: bool, d: np.ndarray, x0: np.ndarray, z: np.ndarray, w: np.ndarray, ur: np.ndarray,
                    cmd: np.ndarray) -> int:
-    """The fixed-model outer cycle in one compiled call: Algorithm 2's detector on the residual of the one-step
-    prediction from ``prev_x`` (``detect``), the disturbance term ``d = Dvalue * (step / period) * estimate``,
+    """The fixed-model outer cycle in one compiled call: Algorithm 2's detector on the residual acceleration
+    ``res`` of the one-step prediction from ``prev_x`` through ``det_pieces`` with inputs ``det_ubuf``
+    (``detect``; ``inv_window_s`` = 1 / the window's length), the disturbance term ``d = Dvalue * step * estimate``,
     then :func:`.mpc._nb_fixed_step` and, when its minimiser is optimal and finite, the command
     (:func:`_nb_command` with ``cmd_terms``). Returns
     ``fixed_step_flag | detector_flags << 2``. The same numbers as the separate steps (tested)."""
     dflags = DETECT_ACTIVE if active else 0
     if detect:
         xp = np.empty(x.shape[0])
-        _nb_propagate(det_pieces, prev_x, ubuf, det_row0, xp)
-        res = np.empty(4)
+        _nb_propagate(det_pieces, prev_x, det_ubuf, det_row0, xp)
         for i in range(4):
-            res[i] = x[4 + i] - xp[4 + i]
+            res[i] = (x[4 + i] - xp[4 + i]) * inv_window_s
         dflags = _nb_detect(res, estimate, fired, threshold, decay, active)
     for i in range(4):
         d[i] = dist_scale * estimate[i] if dflags & DETECT_ACTIVE else 0.0
@@ -109,11 +112,12 @@ def _warm_up_kernels(mpc: LinearMPC) -> None:
     k_stack, lo, hi, pz, pw = mpc.fixed_step_terms(0)
     ub = np.zeros((2, 4))
     terms = np.array([1.0, 0.0, 1.0, 1.0, 1.0, 1.0])
-    _nb_outer_step(True, _NO_PIECES, 0, np.zeros(n), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False, 1.0,
+    _nb_outer_step(True, _NO_PIECES, ub, 0, np.zeros(n), 100.0, np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_),
+                   np.full(4, 0.1), 0.5, False, 1.0,
                    _NO_PIECES, np.zeros(n), ub, 0, k_stack, np.zeros(4), lo, hi, pz, pw, terms, True, np.empty(4),
                    np.empty(n), np.empty(17), np.empty(k_stack.shape[0]), np.empty(7), np.empty(4))
     _nb_command(np.zeros(4), np.zeros(3), np.zeros(n), terms, True, np.empty(4))
-    _nb_detect(np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_), 0.1, 0.5, False)  # the separate path's
+    _nb_detect(np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.bool_), np.full(4, 0.1), 0.5, False)  # separate path
     _WARM[0] = True
 
 
@@ -164,8 +168,8 @@ class MpcPidController:
         self._hover_prop = SegmentPropagator(hm.A_c, hm.B_c, hm.continuous_offset())
         self.u_hover = self.mpc.u_ref.copy()
         self.predictor = InputDelayPredictor(0.0, self.u_hover)
-        self.detector = DisturbanceDetector(mp.disturbance_threshold, mp.disturbance_gain, mp.disturbance_decay,
-                                            enabled=self.suppression)
+        th = thresholds(mp.disturbance_threshold_rad_s2, mp.disturbance_threshold_z_m_s2)
+        self.detector = DisturbanceDetector(th, mp.disturbance_gain, mp.disturbance_decay, enabled=self.suppression)
         v = params.vehicle
         span = v.rotor_thrust_max_n - v.rotor_thrust_min_n
         k = v.drag_torque_coeff_nm_s2 / v.thrust_coeff_n_s2
@@ -174,7 +178,6 @@ class MpcPidController:
         self._tilt = bool(params.pid.tilt_compensation)
         self._thrust_lo, self._thrust_hi = 4 * v.rotor_thrust_min_n, 4 * v.rotor_thrust_max_n
         self._rate_lim = float(params.pid.rate_limit_rad_s)
-        self._cycles_per_step = self.step_s / self.period_s
         # _nb_command's [tilt compensation, thrust limits, setpoint limits]; tilt only with the level (fixed) model
         lims = (self._rate_lim,) * 3 if self.mode is CommandMode.RATES else self._torque_limit
         self._cmd_terms = np.array([float(self._tilt and not self.relinearize), self._thrust_lo, self._thrust_hi,
@@ -193,6 +196,9 @@ class MpcPidController:
         self.mpc.reset()
         self._prev_x: np.ndarray | None = None
         self._prev_t: float | None = None
+        self._prev_tau: np.ndarray | None = None
+        #: the detector's last residual acceleration [z_dot m/s^2, p, q, r rad/s^2] (NaN before the first)
+        self.last_residual = np.full(4, np.nan)
         self._last_t: float | None = None
         self._plan: MpcResult | None = None
         self._plan_t: float = 0.0
@@ -220,7 +226,7 @@ class MpcPidController:
         if self._last_t is not None and t_s < self._last_t:
             self.stats.log(t_s, "time went backwards; command buffer and detector cleared")
             self.predictor.reset()
-            self._prev_x = self._prev_t = None
+            self._prev_x = self._prev_t = self._prev_tau = None
         self._last_t = t_s
         e0, e1, e2 = measurement.euler_rad.tolist()
         w0, w1, w2 = measurement.rates_rad_s.tolist()
@@ -251,17 +257,24 @@ class MpcPidController:
             prop = self._hover_prop
         mpc = self.mpc
         detect = self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t
+        tau = measurement.applied_torque_nm
+        if tau is not None:
+            tau = np.asarray(tau, dtype=float)
+            if tau.shape != (3,) or not math.isfinite(tau.dot(tau)):
+                tau = None
         res = ur = cmd = None
+        if detect:
+            dpieces, dub, drow0 = self._detector_window(prop, t_meas, tau)
+            inv_win = 1.0 / (t_meas - self._prev_t)
+        else:
+            dpieces, dub, drow0, inv_win = _NO_PIECES, self.predictor._ub, 0, 0.0
+        resid = self.last_residual
         if self.fused and model is None and mpc._fast:
             # fixed model: detector, delay prediction, unconstrained shortcut, Tm and the command in one compiled
             # call (DAQP when a rotor bound is violated); the same numbers as the separate steps below (tested)
             pred = self.predictor
             det = self.detector
-            if detect:
-                dpieces, drow0 = pred.window(prop, self._prev_t, t_meas)
-                prev_x = self._prev_x
-            else:
-                dpieces, drow0, prev_x = _NO_PIECES, 0, x
+            prev_x = self._prev_x if detect else x
             if self.delay_compensation:
                 pieces, row0 = pred.window(prop, t_meas, t_s + self.input_delay_s)
             else:
@@ -269,8 +282,9 @@ class MpcPidController:
             k_stack, lo, hi, pz, pw = mpc.fixed_step_terms(self.lookahead - 1)
             d, x0, z, w, ur, cmd = (np.empty(4), np.empty(N_STATES), np.empty(17), np.empty(mpc._nu), np.empty(7),
                                     np.empty(4))
-            flags = _nb_outer_step(detect, dpieces, drow0, prev_x, det.estimate, det.fired, det.threshold, det.decay,
-                                   det.active, det.gain * self._cycles_per_step, pieces, x, pred._ub, row0, k_stack,
+            flags = _nb_outer_step(detect, dpieces, dub, drow0, prev_x, inv_win, resid, det.estimate, det.fired,
+                                   det.threshold, det.decay, det.active, det.gain * self.step_s, pieces, x, pred._ub,
+                                   row0, k_stack,
                                    ref, lo, hi, pz, pw, self._cmd_terms, self.mode is CommandMode.RATES, d, x0, z, w,
                                    ur, cmd)
             flag = flags & 3
@@ -283,10 +297,12 @@ class MpcPidController:
         else:
             # Algorithm 2: residual of the one-step prediction on [z_dot, p, q, r]
             if detect:
-                xp = self.predictor.predict(prop, self._prev_x, self._prev_t, t_meas)
-                self.detector.update(x[4:8] - xp[4:8])
+                xp = np.empty(N_STATES)
+                _nb_propagate(dpieces, self._prev_x, dub, drow0, xp)
+                resid[:] = (x[4:8] - xp[4:8]) * inv_win
+                self.detector.update(resid)
             if self.detector.active:
-                dist = self.detector.prediction_term(self._cycles_per_step)
+                dist = self.detector.prediction_term(self.step_s)
                 self.last_disturbance = dist
             else:
                 dist = None  # no disturbance term: the plain QP
@@ -298,7 +314,7 @@ class MpcPidController:
                 x0 = x
             res = self.mpc.solve(x0, ref, disturbance=dist, mode="fixed" if model is None else "relinearised",
                                  model=model, u_ref=u_ref)
-        self._prev_x, self._prev_t = x, t_meas
+        self._prev_x, self._prev_t, self._prev_tau = x, t_meas, tau
         step_time = time.perf_counter() - t0
         deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
         if res.ok and deadline is not None and step_time > deadline:
@@ -320,6 +336,19 @@ class MpcPidController:
         return cmd
 
     # ----- helpers ---------------------------------------------------------------------------------
+    def _detector_window(self, prop: SegmentPropagator, t_meas: float, tau: np.ndarray | None
+                         ) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(pieces, inputs, row0)`` of the detector's one-step prediction over [previous measurement, now]:
+        the command buffer's thrust and, when the flight controller reports them, the torques it applied (mean
+        of the previous and the current report) in place of the MPC's planned torques."""
+        pred = self.predictor
+        pieces, row0 = pred.window(prop, self._prev_t, t_meas)
+        if tau is None or self._prev_tau is None or pieces.shape[0] == 0:
+            return pieces, pred._ub, row0
+        ub = pred._ub[row0:row0 + pieces.shape[0]].copy()
+        ub[:, 1:4] = 0.5 * (tau + self._prev_tau)
+        return pieces, ub, 0
+
     def _choose(self, t_s: float, res: MpcResult) -> tuple[np.ndarray, np.ndarray]:
         """(wrench u0 (4,), desired body rates (3,)) from the solve, the shifted previous plan or hover."""
         la = self.lookahead

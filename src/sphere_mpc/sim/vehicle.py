@@ -310,7 +310,8 @@ class VehicleSim:
         """The flight controller's latest filtered measurement."""
         m = self.S[K.S_MEAS:K.S_MEAS + 9].copy()  # one private copy; the two views below share it
         z, vz, volt = m[6:9].tolist()
-        return Measurement(self.k / self.base_hz, m[0:3], m[3:6], z, vz, volt)
+        return Measurement(self.k / self.base_hz, m[0:3], m[3:6], z, vz, volt,
+                           self.S[K.S_TORQUE:K.S_TORQUE + 3].copy())
 
     def true_state(self) -> np.ndarray:
         return self.x.copy()
