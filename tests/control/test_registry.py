@@ -86,7 +86,7 @@ def test_registry_refuses_what_it_cannot_honour(toy):
     with pytest.raises(ConfigError, match="unknown switch"):
         registry.register("other", toy_controller.ToyPAttitude, switches=("warp_drive",), description="x")
     assert "other" not in registry.names()
-    with pytest.raises(ConfigError, match="unknown controller 'lqr' \\(known: pid, mpc, mpc-pid, toy"):
+    with pytest.raises(ConfigError, match="unknown controller 'lqr' \\(known: pid, mpc, mpc-pid, mpc-offset-free, toy"):
         make_controller("lqr", Params())
     with pytest.raises(ConfigError, match="controller 'pid' has no switch suppression \\(it accepts: "
                                           "voltage_compensation\\)"):

@@ -109,9 +109,17 @@ def _mpc(variant: str) -> Callable[..., Controller]:
     return factory
 
 
+def _offset_free(params: Params, **switches: bool) -> Controller:
+    from .offset_free import OffsetFreeMpcController
+
+    return OffsetFreeMpcController(params, **switches)
+
+
 register("pid", _pid, switches=("voltage_compensation",),
          description="cascaded PID baseline: angle PID -> body rates, altitude PID -> thrust")
 register("mpc", _mpc("mpc"), switches=SWITCHES, mode=CommandMode.TORQUES,
          description="condensed MPC, torques straight to the mixer (no rate loop)")
 register("mpc-pid", _mpc("mpc-pid"), switches=SWITCHES,
          description="the paper's MPC-PID: condensed MPC -> eq. 13 body rates -> the 200 Hz rate PID")
+register("mpc-offset-free", _offset_free, switches=("voltage_compensation",), mode=CommandMode.TORQUES,
+         description="not in the paper: offset-free MPC, augmented-state Kalman disturbance observer, torques")
