@@ -37,6 +37,7 @@ from .studies import (
     StepStudy,
     Study,
     StudyConfig,
+    SuppressionStudy,
     Table4Study,
     VoltageStudy,
     claims_rows,
@@ -187,6 +188,7 @@ def run_pipeline(
         }
         if p is ctx.main:
             st["voltage"] = VoltageStudy(ctx, p)
+            st["suppression"] = SuppressionStudy(ctx, p)
         per_set[p.name] = st
         ordered += list(st.values())
     trial_lists = [s.trials() for s in ordered]

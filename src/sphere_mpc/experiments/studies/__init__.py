@@ -41,6 +41,7 @@ from .delay import DelayStudy
 from .disturbance import DisturbanceStudy
 from .paper_values import PAPER_ARPI, PAPER_FIG9_OVERSHOOT_BOUND_DEG, PAPER_TABLE4
 from .step import StepStudy
+from .suppression import SuppressionStudy
 from .table4 import TABLE4_ROWS, Table4Study
 from .voltage import VoltageStudy
 
@@ -48,12 +49,12 @@ __all__ = [
     "ARPI_DEFINITION", "MATERIAL_FRACTION", "MPC_PID", "PAPER_ARPI", "PAPER_FIG9_OVERSHOOT_BOUND_DEG",
     "PAPER_TABLE4", "PID", "SEED_ARPI", "SEED_SINGLE", "SEED_TABLE4", "SIM_OVERRIDES", "TABLE4_ROWS",
     "TUNED_LABEL", "ArpiStudy", "Context", "ControllerSpec", "DelayStudy", "DisturbanceStudy", "StepStudy",
-    "Study", "StudyConfig", "Table4Study", "VoltageStudy", "claims_rows", "make_config", "make_trial", "mean_sd",
-    "merge", "num",
+    "Study", "StudyConfig", "SuppressionStudy", "Table4Study", "VoltageStudy", "claims_rows", "make_config",
+    "make_trial", "mean_sd", "merge", "num",
 ]
 
 #: the order of the claims table within each parameter set
-CLAIMS_ORDER = ("table4", "step", "disturbance", "delay", "arpi", "voltage")
+CLAIMS_ORDER = ("table4", "step", "disturbance", "suppression", "delay", "arpi", "voltage")
 
 
 def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, Any]]:
