@@ -12,9 +12,8 @@ from sphere_mpc.params import Params
 
 def test_observer_error_dynamics_are_stable():
     params = Params()
-    aa, _, _, k = observer_matrices(params, 0.01)
-    c = np.hstack([np.eye(8), np.zeros((8, 4))])
-    eig = np.linalg.eigvals((np.eye(12) - k @ c) @ aa)  # filter-form estimation error e+ = (I - K C) Aa e
+    aa, _, _, c, k = observer_matrices(params, 0.01)
+    eig = np.linalg.eigvals((np.eye(aa.shape[0]) - k @ c) @ aa)  # filter-form estimation error e+ = (I - K C) Aa e
     assert np.max(np.abs(eig)) < 1.0
 
 

@@ -4,14 +4,16 @@ Not in the paper: the textbook answer to "a constant disturbance leaves a steady
 Rawlings 2003; Maeder, Borrelli and Morari 2009), as a labelled variant beside Algorithm 2's gated estimate.
 
 Model: the fixed hover model with a constant input disturbance ``du`` (thrust N, torques N m),
-``x[k+1] = A x[k] + B (u[k] + du) + o``, ``du[k+1] = du[k]``. Observer: the steady-state Kalman filter of
-the augmented system ``[x; du]`` at the control period with the measured state ``y = x`` (filter form;
-process and measurement covariances below, chosen by their physical scale, not tuned on results), driven by
+``x[k+1] = A x[k] + B (u[k] + du) + o``, ``du[k+1] = du[k]``, and a constant gyro bias ``b`` (rad/s) on the
+measured body rates, ``y = x + [0; 0; 0; 0; 0; b]`` (the simulated IMU has one; without it the observer
+explains the bias by a torque and the loop holds an offset). Observer: the steady-state Kalman filter of the
+augmented system ``[x; du; b]`` at the control period (filter form; covariances below, from the sensors'
+noise figures and the disturbances' physical scale, not tuned on results), driven by
 the thrust commanded and the torques the flight controller applied (``Measurement.applied_torque_nm``; the
 commanded torques when not reported). Target calculation each cycle: ``(x_s, u_s)`` with
 ``x_s = A x_s + B (u_s + du) + o`` and ``C x_s = r`` (least squares over the 12 x 12 system). The condensed
 MPC (:class:`.mpc.LinearMPC`, the paper's weights and rotor bounds) then solves the hover model with the
-affine term ``o + B du`` and the input reference ``u_s`` from the measured state: at a steady state of the
+affine term ``o + B du`` and the input reference ``u_s`` from the estimated state: at a steady state of the
 loop the model's prediction is exact, so the tracked outputs reach ``r`` (tested on the linear model).
 Torques go straight to the mixer (``CommandMode.TORQUES``, like variant ``mpc``): the disturbance model is
 an input disturbance, which a cascade's rate loop would hide. No delay compensation (the studies run it
@@ -33,26 +35,36 @@ from .base import Command, CommandMode, ControllerStats, Measurement
 from .mpc import LinearMPC, limit_blas_threads
 from .pid import wrap_angle
 
-#: observer covariances (per control period): state process noise, disturbance random walk, measurement noise
+#: observer covariances (per control period): state process noise, disturbance and bias random walks,
+#: measurement noise (the sensors' 1-sigma figures of params.SensorParams, squared)
 PROCESS_VAR = 1e-8
-DISTURBANCE_VAR = (1e-2, 1e-5, 1e-5, 1e-5)  # N^2, (N m)^2 per period: thrust and torques
-MEASUREMENT_VAR = 1e-5
+DISTURBANCE_VAR = (1e-5, 1e-8, 1e-8, 1e-8)  # N^2, (N m)^2 per period: thrust and torques
+BIAS_VAR = 1e-10  # (rad/s)^2 per period
+N_AUG = N_STATES + 4 + 3
 
 
 def observer_matrices(params: Params, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(Aa (12x12), Ba (12x4), oa (12,), K (12x8))``: the augmented model at ``period_s`` and its steady-state
-    Kalman gain (filter form: ``xa = xa_pred + K (y - C xa_pred)``)."""
+    """``(Aa (15x15), Ba (15x4), oa (15,), C (8x15), K (15x8))``: the augmented model ``[x; du; b]`` at
+    ``period_s``, its output matrix and steady-state Kalman gain (filter form: ``xa = xa_pred + K (y - C xa_pred)``).
+    """
     m = hover_model(params, period_s)
     n, nu = m.B.shape
-    aa = np.block([[m.A, m.B], [np.zeros((nu, n)), np.eye(nu)]])
-    ba = np.vstack([m.B, np.zeros((nu, nu))])
-    oa = np.concatenate([m.offset, np.zeros(nu)])
-    c = np.hstack([np.eye(n), np.zeros((n, nu))])
-    qw = np.diag([PROCESS_VAR] * n + list(DISTURBANCE_VAR))
-    rv = MEASUREMENT_VAR * np.eye(n)
+    aa = np.eye(N_AUG)
+    aa[:n, :n], aa[:n, n:n + nu] = m.A, m.B
+    ba = np.zeros((N_AUG, nu))
+    ba[:n] = m.B
+    oa = np.zeros(N_AUG)
+    oa[:n] = m.offset
+    c = np.zeros((n, N_AUG))
+    c[:, :n] = np.eye(n)
+    c[5:8, n + nu:] = np.eye(3)  # the gyro bias adds to the measured rates
+    qw = np.diag([PROCESS_VAR] * n + list(DISTURBANCE_VAR) + [BIAS_VAR] * 3)
+    s = params.sensors
+    rv = np.diag(np.square([s.altitude_noise_m, *(s.attitude_noise_rad,) * 3, s.vertical_rate_noise_m_s,
+                            *(s.gyro_noise_rad_s,) * 3]))
     p = solve_discrete_are(aa.T, c.T, qw, rv)  # prior covariance
     k = p @ c.T @ np.linalg.inv(c @ p @ c.T + rv)
-    return aa, ba, oa, k
+    return aa, ba, oa, c, k
 
 
 class OffsetFreeMpcController:
@@ -70,7 +82,7 @@ class OffsetFreeMpcController:
         self.mpc = LinearMPC(params, disturbance_decay_per_step=1.0)
         self.model = self.mpc.model
         self.period_s = 1.0 / params.timing.outer_rate_hz
-        self._aa, self._ba, self._oa, self.gain = observer_matrices(params, self.period_s)
+        self._aa, self._ba, self._oa, self._c, self.gain = observer_matrices(params, self.period_s)
         a, b = self.model.A, self.model.B
         # target system [I - A, -B; C, 0] [x_s; u_s] = [o + B du; r]
         self._target = np.block([[np.eye(N_STATES) - a, -b], [C_OUTPUT, np.zeros((4, 4))]])
@@ -86,14 +98,14 @@ class OffsetFreeMpcController:
     def reset(self) -> None:
         self.stats = ControllerStats()
         self.mpc.reset()
-        self.xa: np.ndarray | None = None  # [x (8); du (4)]
+        self.xa: np.ndarray | None = None  # [x (8); du (4); gyro bias (3)]
         self._u_prev = self.u_hover.copy()
         self._last = Command(self.mode, np.zeros(3), float(self.u_hover[0]))
 
     @property
     def disturbance(self) -> np.ndarray:
         """The observer's input-disturbance estimate ``du`` [thrust N, torques N m] (4,)."""
-        return np.zeros(4) if self.xa is None else self.xa[N_STATES:].copy()
+        return np.zeros(4) if self.xa is None else self.xa[N_STATES:N_STATES + 4].copy()
 
     def set_input_delay(self, delay_s: float) -> None:
         self.input_delay_s = float(delay_s)
@@ -107,10 +119,10 @@ class OffsetFreeMpcController:
     def observe(self, x: np.ndarray, u_applied: np.ndarray) -> None:
         """One filter cycle: predict with the input applied over the last period, correct with ``x``."""
         if self.xa is None:
-            self.xa = np.concatenate([x, np.zeros(4)])
+            self.xa = np.concatenate([x, np.zeros(7)])
             return
         pred = self._aa @ self.xa + self._ba @ u_applied + self._oa
-        self.xa = pred + self.gain @ (x - pred[:N_STATES])
+        self.xa = pred + self.gain @ (x - self._c @ pred)
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
         why = measurement.problem()
@@ -130,10 +142,10 @@ class OffsetFreeMpcController:
         if tau is not None and np.all(np.isfinite(tau)):
             u_applied[1:] = tau
         self.observe(x, u_applied)
-        du = self.xa[N_STATES:]
+        x_hat, du = self.xa[:N_STATES].copy(), self.xa[N_STATES:N_STATES + 4]
         _, u_s = self.target(ref, du)
         model = replace(self.model, c=self.model.c + self.model.B @ du)
-        res = self.mpc.solve(x, ref, mode="relinearised", model=model, u_ref=u_s)
+        res = self.mpc.solve(x_hat, ref, mode="relinearised", model=model, u_ref=u_s)
         if res.ok and math.isfinite(float(res.plan[0].dot(res.plan[0]))):
             u0 = res.plan[0]
         else:

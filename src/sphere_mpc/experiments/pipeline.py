@@ -47,7 +47,7 @@ from .tuning import GAIN_NAMES, TuningResult, save_tuning, tune_pid
 COMPARISON_SET = "paper-table2"
 #: the controllers the paper compares (registry names): each must build, or the run fails (a comparison with one
 #: side missing is not the paper's)
-KINDS = ("pid", "mpc-pid")
+KINDS = ("pid", "mpc-pid", "mpc", "mpc-offset-free")
 
 
 @dataclass
@@ -203,7 +203,7 @@ def run_pipeline(
     wall = time.perf_counter() - t0
 
     main = ctx.main
-    order = ["step", "disturbance", "delay", "table4", "arpi", "voltage"]
+    order = ["step", "disturbance", "suppression", "delay", "table4", "arpi", "voltage"]
     sections: list[Section] = []
     n_hold = sum(r["verdict"] == "holds" for r in claims)
     n_not = sum(r["verdict"] == "does not hold" for r in claims)
