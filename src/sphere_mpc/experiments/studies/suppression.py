@@ -64,6 +64,11 @@ SWEEP_CASE = "pulse 0.4 N m, 300 ms"
 #: sweep grid: Th as a multiple of the derived default, Dvalue, per-cycle decay
 SWEEP_FULL = {"th_factor": (0.25, 0.5, 1.0, 2.0), "gain": (0.1, 0.3, 1.0, 2.0, 4.0), "decay": (0.5, 0.8, 0.95)}
 SWEEP_QUICK = {"th_factor": (0.25, 1.0), "gain": (0.1, 1.0, 4.0), "decay": (0.8, 0.95)}
+#: run length of the sustained-torque cases (quick, full), s
+SUSTAINED_S = {True: 6.0, False: 8.0}
+#: "removes the steady offset": the remaining |offset| is below this, deg (a tenth of a degree: the order of the
+#: sensor noise's effect on the attitude)
+OFFSET_REMOVED_DEG = 0.1
 #: a ratio of IAE (suppression on / off) within this band of 1 counts as "no effect" in the sweep figure
 NO_EFFECT_BAND = 0.02
 
@@ -95,7 +100,9 @@ class SuppressionStudy(Study):
                                                                          f"{dec:g}", "mpc-pid", {}, ov)))
 
     def scenario(self, case: str) -> dict[str, Any]:
-        return {"kind": "hover", "duration_s": self.duration_s, **CASES[case][1]}
+        # a sustained torque runs longer: its measure is the offset that remains once the loop has settled
+        dur = SUSTAINED_S[self.ctx.cfg.quick] if CASES[case][0] == "sustained" else self.duration_s
+        return {"kind": "hover", "duration_s": dur, **CASES[case][1]}
 
     def trials(self) -> list[Trial]:
         if "mpc-pid" not in self.ctx.available:
@@ -113,7 +120,8 @@ class SuppressionStudy(Study):
             "Level hover; at t = 1 s a roll disturbance: torque pulses (N m over the given time), a sustained "
             "torque (to the end of the run), gusts (wind, Ornstein-Uhlenbeck, 0.5 s), or a collision (roll rate "
             f"jump). {len(self.seeds)} seeds per case, the same for every controller. Peak: largest |roll error| "
-            "after t = 1 s; offset: signed roll error at the end. Th is the derived default "
+            "after t = 1 s; offset: signed roll error at the end (sustained torques fly "
+            f"{SUSTAINED_S[self.ctx.cfg.quick]:g} s). Th is the derived default "
             f"({self.params.mpc.disturbance_threshold_rad_s2:g} rad/s², docs/paper-notes.md). The offset-free "
             "MPC is not in the paper (Pannocchia and Rawlings 2003; Maeder, Borrelli and Morari 2009): it sends "
             "torques, so the plain torque MPC is its like-for-like base."])
@@ -241,10 +249,11 @@ class SuppressionStudy(Study):
                 a, b = _paired(per, cases, of, base, "offset")
                 if not a:
                     continue
-                ok = _clearly_less(float(np.mean(a)), float(np.mean(b))) if np.isfinite(a + b).all() else None
-                add(f"Offset-free MPC removes the steady offset of a sustained torque (vs {base})",
-                    "not in the paper (standard comparison)", "n/a", set_name,
-                    f"|offset| {np.mean(a):.3f}° vs {np.mean(b):.3f}° ({len(a)} paired runs)", ok)
+                ma, mb = float(np.mean(a)), float(np.mean(b))
+                ok = bool(ma < OFFSET_REMOVED_DEG and _clearly_less(ma, mb)) if np.isfinite(a + b).all() else None
+                add(f"Offset-free MPC removes the steady offset of a sustained torque (|offset| < "
+                    f"{OFFSET_REMOVED_DEG:g}°, and below {base}'s)", "not in the paper (standard comparison)", "n/a",
+                    set_name, f"|offset| {np.mean(a):.3f}° vs {np.mean(b):.3f}° ({len(a)} paired runs)", ok)
                 rows[-1]["paired"] = {"a": a, "b": b, "unit": "deg", "a_label": of, "b_label": base}
         return rows
 
