@@ -324,7 +324,7 @@ class MpcParams:
     # unexplained acceleration. Default: 4 standard deviations of the residual in undisturbed seeded flight with
     # sensor noise on (experiments/threshold.py recomputes it; the numbers are in docs/paper-notes.md).
     disturbance_threshold_rad_s2: float = 12.8  # body-rate channels p, q, r
-    disturbance_threshold_z_m_s2: float = 3.2  # z-rate channel
+    disturbance_threshold_z_m_s2: float = 3.15  # z-rate channel
     disturbance_gain: float = 0.1  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
     disturbance_decay: float = 0.8  # per-cycle decay of the held estimate once below Th
     # eq. 13 Tm: desired body rate = the rate the MPC plan reaches this many prediction steps ahead. Two steps

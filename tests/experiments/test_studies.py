@@ -62,3 +62,36 @@ def test_paper_table4_has_mpc_pid_lower_in_every_row():
     """The paper's Table IV: MPC-PID's mean RMSE below its PID's in all eight conditions (the bold values)."""
     assert set(PAPER_TABLE4) == set(TABLE4_ROWS) and len(TABLE4_ROWS) == 8
     assert paper_table4_rows_mpc_pid_lower() == 8
+
+
+def test_suppression_study_pairs_seeds_and_reads_the_measures_it_names():
+    """Synthetic results with known numbers: the claims compare per-seed pairs of the named measure and the sweep
+    ratio is on / off IAE for the same seeds; a failed sweep run is marked as destabilised."""
+    from sphere_mpc.experiments.studies.suppression import CASES, SuppressionStudy
+
+    params = Params()
+    ctx = Context(StudyConfig(quick=True), [params], {"pid", "mpc-pid", "mpc", "mpc-offset-free"})
+    st = SuppressionStudy(ctx, params)
+    trials = st.trials()
+    results = []
+    for t in trials:
+        case, label = t.label.split("|")
+        on = label == "MPC-PID"
+        kind = CASES[case.removeprefix("sweep ")][0]
+        offset = 0.05 if label.startswith("Offset-free") else 0.8
+        r = {"ok": True, "peak_deviation_deg": 2.0 if on else 3.0, "iae_deg_s": 1.0, "final_error_deg": -offset}
+        if case.startswith("sweep"):
+            r["iae_deg_s"] = 1.0 if "suppression off" in label else 0.5
+            if "Dvalue 4" in label:
+                r = {"ok": False}
+        results.append(r)
+        assert kind in {"pulse", "sustained", "gust", "collision"}
+    st.summary(results)
+    rows = {r["claim"]: r for r in st.claims("p")}
+    pulse = rows["Algorithm 2's suppression reduces the peak error of a torque pulse"]
+    assert pulse["verdict"] == "holds"
+    assert pulse["paired"]["a"] == [2.0] * 4 and pulse["paired"]["b"] == [3.0] * 4  # 2 pulse cases x 2 seeds
+    sustained = [r for c, r in rows.items() if c.startswith("Offset-free MPC removes")]
+    assert len(sustained) == 2 and all(r["verdict"] == "holds" for r in sustained)
+    ratios = st.numbers["sweep"]
+    assert all((v != v) if g == 4.0 else v == 0.5 for (_, g, _), v in ratios.items())

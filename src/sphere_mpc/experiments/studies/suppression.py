@@ -37,7 +37,7 @@ T_DIST_S = 1.0
 SUPPRESSION_OFF = ControllerSpec("MPC-PID, suppression off", "mpc-pid", {"suppression": False}, base="MPC-PID",
                                  ablation=True)
 OFFSET_FREE = ControllerSpec("Offset-free MPC (not in the paper)", "mpc-offset-free")
-PLAIN_MPC = ControllerSpec("MPC, torques (offset-free's base)", "mpc", {"suppression": False})
+PLAIN_MPC = ControllerSpec("MPC, torques (offset-free's base)", "mpc")
 
 
 def _torque(value_nm: float, duration_s: float) -> dict[str, Any]:
