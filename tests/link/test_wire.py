@@ -18,6 +18,7 @@ from sphere_mpc.link.wire import (
     TelemetryAssembler,
     command_from_message,
     thrust_to_normalised,
+    torque_scale_nm,
 )
 
 ROTOR_MAX_N = 9.5
@@ -137,6 +138,32 @@ def test_telemetry_assembler_needs_all_three_and_converts_ned():
     assert m.z_m == pytest.approx(1.25) and m.vz_m_s == pytest.approx(-0.5)
     assert m.voltage_v == pytest.approx(11.42)
     np.testing.assert_allclose(m.rates_rad_s, [1, 2, 3], atol=1e-6)
+
+
+def test_applied_torques_cross_the_link_as_actuator_control_target():
+    """FLU torques in N m -> ACTUATOR_CONTROL_TARGET group 0 (FRD, normalised) -> the same torques, decoded by
+    pymavlink's own parser as well; without a scale the message is ignored."""
+    from sphere_mpc.params import Params
+
+    scale = torque_scale_nm(Params().vehicle)
+    tau = np.array([0.3, -0.12, 0.05])
+    enc = Encoder(1, 1)
+    raw = enc.actuator_control_target(2.5, tau, scale)
+    ref = _reference_decode(raw)[0]
+    assert ref.get_type() == "ACTUATOR_CONTROL_TARGET" and ref.group_mlx == 0
+    np.testing.assert_allclose(ref.controls[:3], [tau[0] / scale[0], -tau[1] / scale[1], -tau[2] / scale[2]],
+                               rtol=1e-6)  # FRD: y and z flip
+    frames = [enc.attitude(2.5, np.zeros(3), np.zeros(3)), enc.local_position_ned(2.5, 1.0, 0.0),
+              enc.sys_status(11.5), raw]
+    for asm, want in ((TelemetryAssembler(torque_scale_nm=scale), tau), (TelemetryAssembler(), None)):
+        parser, dec = FrameParser(), Decoder()
+        for f in frames:
+            asm.update(dec.decode(parser.feed(f)[0]), now_s=10.0)
+        got = asm.measurement().applied_torque_nm
+        if want is None:
+            assert got is None
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
 @settings(max_examples=300, deadline=None)

@@ -65,6 +65,7 @@ from .wire import (
     Encoder,
     FrameParser,
     TelemetryAssembler,
+    torque_scale_nm,
 )
 
 
@@ -142,7 +143,7 @@ class GroundStation:
         self.decoder = Decoder()
         self.parser = FrameParser()
         self.verifier = SignatureVerifier(config.key) if config.key is not None else None
-        self.telemetry = TelemetryAssembler()
+        self.telemetry = TelemetryAssembler(torque_scale_nm=torque_scale_nm(self.params.vehicle))
         self.stats = FlyStats()
         self.param_acks: dict[str, float] = {}
         self.vehicle_status: int | None = None
@@ -386,12 +387,13 @@ class GroundStation:
             self._last_fed_vehicle_t_s = m.t_s
             if len(self.stats.measurement_ages_s) < 100_000:
                 self.stats.measurement_ages_s.append(t_flight_s - t_meas)
-            fresh = Measurement(t_meas, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v)
+            fresh = Measurement(t_meas, m.euler_rad, m.rates_rad_s, m.z_m, m.vz_m_s, m.voltage_v, m.applied_torque_nm)
             return fresh, TelemetryState.FRESH, gap
         if gap <= self.cfg.predict_limit_s:
             # already fed (or late): predict forward instead of feeding the same frame as new
             eul = m.euler_rad + m.rates_rad_s * gap  # small-angle: Euler rates ~ body rates near level
-            pred = Measurement(t_meas + gap, eul, m.rates_rad_s, m.z_m + m.vz_m_s * gap, m.vz_m_s, m.voltage_v)
+            pred = Measurement(t_meas + gap, eul, m.rates_rad_s, m.z_m + m.vz_m_s * gap, m.vz_m_s, m.voltage_v,
+                               m.applied_torque_nm)
             return pred, (TelemetryState.STALE if gap <= 2.0 * period_s else TelemetryState.PREDICTED), gap
         return None, TelemetryState.HOLD, gap
 

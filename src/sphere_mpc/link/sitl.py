@@ -50,6 +50,7 @@ from .wire import (
     FrameParser,
     ParserStats,
     command_from_message,
+    torque_scale_nm,
 )
 
 COMMAND_TYPES = {"SET_ATTITUDE_TARGET", "PARAM_SET", "COMMAND_LONG"}
@@ -149,6 +150,7 @@ class SitlFlightController:
                               voltage_compensation=True, initial_z_m=config.initial_z_m)
         self.hold = AltitudeHold(self.params)
         self.encoder = Encoder(VEHICLE_SYSID, VEHICLE_COMPID, config.key, link_id=0)
+        self._torque_scale = torque_scale_nm(self.params.vehicle)
         self.decoder = Decoder()
         self.verifier = SignatureVerifier(config.key) if config.key is not None else None
         self.rx = Impairment(config.latency_s, config.loss_probability, seed=config.seed * 2 + 1)
@@ -523,6 +525,8 @@ class SitlFlightController:
         t = self.sim.t_s
         self._broadcast(now, self.encoder.attitude(t, m.euler_rad, m.rates_rad_s))
         self._broadcast(now, self.encoder.local_position_ned(t, m.z_m, m.vz_m_s))
+        if m.applied_torque_nm is not None:
+            self._broadcast(now, self.encoder.actuator_control_target(t, m.applied_torque_nm, self._torque_scale))
         if self._ts_log is not None:
             true_eul = self.sim.true_euler()
             c = self.last_command

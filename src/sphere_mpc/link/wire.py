@@ -12,6 +12,10 @@ ATTITUDE               FC -> GS    roll, pitch, yaw (rad, ZYX) and body rates p,
                                    MAVLink's frames (FRD body, NED world): see :func:`flu_to_frd`
 LOCAL_POSITION_NED     FC -> GS    ``z = -altitude`` (NED: down), ``vz = -vertical rate``
 SYS_STATUS             FC -> GS    ``voltage_battery`` (mV)
+ACTUATOR_CONTROL_TARGET FC -> GS   group 0: ``controls[0:3]`` = the body torques the rate loop applied
+                                   (FRD), each divided by the vehicle's largest torque on that axis
+                                   (:func:`torque_scale_nm`), in [-1, 1]; the others 0 (Algorithm 2's
+                                   residual uses them: :attr:`Measurement.applied_torque_nm`)
 SET_ATTITUDE_TARGET    GS -> FC    ``type_mask = ATTITUDE_IGNORE`` (128): FRD body rates (rad/s) and
                                    ``thrust = thrust_n / (4 rotor_thrust_max_n)`` in [0, 1]
 TIMESYNC               both        round-trip measurement (``tc1 = 0`` request, echo ``ts1``)
@@ -40,6 +44,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..control.base import Command, CommandMode, Measurement
+from ..params import VehicleParams
 
 MARKER_V2 = 0xFD
 MARKER_V1 = 0xFE
@@ -316,6 +321,12 @@ class Encoder:
         return self.encode(self._mav.sys_status_encode(battery, battery, battery, 0, mv, -1, -1,
                                                        0, 0, 0, 0, 0, 0))
 
+    def actuator_control_target(self, t_s: float, torque_nm: np.ndarray, scale_nm: np.ndarray) -> bytes:
+        """Applied body torques (FLU, N m) as ACTUATOR_CONTROL_TARGET group 0, normalised by ``scale_nm``."""
+        w = np.clip(flu_to_frd(np.asarray(torque_nm, dtype=float)) / scale_nm, -1.0, 1.0)
+        controls = [float(w[0]), float(w[1]), float(w[2])] + [0.0] * 5
+        return self.encode(self._mav.actuator_control_target_encode(int(round(t_s * 1e6)), 0, controls))
+
     def set_attitude_target(self, t_s: float, command: Command, rotor_thrust_max_n: float,
                             target_sysid: int = VEHICLE_SYSID, target_compid: int = VEHICLE_COMPID) -> bytes:
         if command.mode != CommandMode.RATES:
@@ -358,6 +369,14 @@ def _time_ms(t_s: float) -> int:
     return int(max(t_s, 0.0) * 1000) & 0xFFFFFFFF
 
 
+def torque_scale_nm(vehicle: VehicleParams) -> np.ndarray:
+    """Largest body torque per axis (roll, pitch, yaw; N m): arm x rotor thrust span, 2 k x span for yaw (the
+    normalisation of ACTUATOR_CONTROL_TARGET's controls)."""
+    span = vehicle.rotor_thrust_max_n - vehicle.rotor_thrust_min_n
+    k = vehicle.drag_torque_coeff_nm_s2 / vehicle.thrust_coeff_n_s2
+    return np.array([vehicle.arm_length_m * span, vehicle.arm_length_m * span, 2.0 * k * span])
+
+
 def thrust_to_normalised(thrust_n: float, rotor_thrust_max_n: float) -> float:
     """SET_ATTITUDE_TARGET.thrust: collective thrust as a fraction of all four rotors at full thrust."""
     return float(min(max(thrust_n / (4.0 * rotor_thrust_max_n), 0.0), 1.0))
@@ -392,6 +411,8 @@ class TelemetryAssembler:
     """Collects ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS into :class:`Measurement` objects.
 
     A measurement is complete once all three kinds have arrived; ATTITUDE (the fastest) dates it.
+    ACTUATOR_CONTROL_TARGET (group 0), when ``torque_scale_nm`` is set, gives the applied torques
+    (``Measurement.applied_torque_nm``; None until one arrived).
     Time stamps are the vehicle's (``time_boot_ms``); ``received_at_s`` is the local clock of the latest
     ATTITUDE, ``advanced_at_s`` the local clock of the latest ATTITUDE whose time stamp moved forward (a
     repeated or older frame does not make the measurement fresher). Angles and rates arrive in MAVLink's
@@ -407,6 +428,8 @@ class TelemetryAssembler:
     received_at_s: float = -math.inf
     advanced_at_s: float = -math.inf
     attitude_count: int = 0
+    torque_scale_nm: np.ndarray | None = None  # the vehicle's torque_scale_nm; None ignores the torques
+    applied_torque_nm: np.ndarray | None = None
 
     def update(self, msg: mavlink2.MAVLink_message, now_s: float) -> bool:
         """Take a message; return True when it refreshed the attitude (a new measurement)."""
@@ -428,13 +451,17 @@ class TelemetryAssembler:
             self.vz_m_s = -float(msg.vz)
         elif kind == "SYS_STATUS":
             self.voltage_v = msg.voltage_battery / 1000.0
+        elif kind == "ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0 and self.torque_scale_nm is not None:
+            tau = frd_to_flu(np.array(msg.controls[:3], dtype=float)) * self.torque_scale_nm
+            self.applied_torque_nm = tau if np.all(np.isfinite(tau)) else None
         return False
 
     def measurement(self) -> Measurement | None:
         if self.euler_rad is None or self.z_m is None or self.voltage_v is None:
             return None
+        tau = None if self.applied_torque_nm is None else self.applied_torque_nm.copy()
         return Measurement(self.vehicle_t_s, self.euler_rad.copy(), self.rates_rad_s.copy(), self.z_m,
-                           self.vz_m_s, self.voltage_v)
+                           self.vz_m_s, self.voltage_v, tau)
 
 
 def frame_overhead_bytes(signed: bool) -> int:
