@@ -26,6 +26,7 @@ class Rates:
     attitude_hz: float = 100.0  # ATTITUDE, FC -> GS
     position_hz: float = 100.0  # LOCAL_POSITION_NED, FC -> GS
     battery_hz: float = 10.0  # SYS_STATUS, FC -> GS
+    torque_hz: float = 100.0  # ACTUATOR_CONTROL_TARGET (applied torques, Algorithm 2's residual), FC -> GS
     heartbeat_hz: float = 1.0  # HEARTBEAT, both ways
     timesync_hz: float = 2.0  # TIMESYNC request GS -> FC and its reply FC -> GS
     statustext_hz: float = 1.0  # STATUSTEXT, FC -> GS (events; budgeted at this ceiling)
@@ -46,6 +47,7 @@ def budget(rates: Rates = Rates(), signed: bool = True) -> dict:
         "ATTITUDE": rates.attitude_hz * _bytes("ATTITUDE", signed),
         "LOCAL_POSITION_NED": rates.position_hz * _bytes("LOCAL_POSITION_NED", signed),
         "SYS_STATUS": rates.battery_hz * _bytes("SYS_STATUS", signed),
+        "ACTUATOR_CONTROL_TARGET": rates.torque_hz * _bytes("ACTUATOR_CONTROL_TARGET", signed),
         "HEARTBEAT": rates.heartbeat_hz * _bytes("HEARTBEAT", signed),
         "TIMESYNC": rates.timesync_hz * _bytes("TIMESYNC", signed),
         "STATUSTEXT": rates.statustext_hz * _bytes("STATUSTEXT", signed),
