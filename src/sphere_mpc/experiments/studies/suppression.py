@@ -71,6 +71,9 @@ SUSTAINED_S = {True: 6.0, False: 8.0}
 OFFSET_REMOVED_DEG = 0.1
 #: a ratio of IAE (suppression on / off) within this band of 1 counts as "no effect" in the sweep figure
 NO_EFFECT_BAND = 0.02
+#: IAE on / off above this counts as "destabilises": checked on four sweep points (Dvalue 1-4), whose runs
+#: oscillate at 4-7 Hz with 1.5-9.8 deg peak to peak two seconds after the pulse ended (docs/paper-notes.md)
+DESTABILISED_RATIO = 2.0
 
 
 class SuppressionStudy(Study):
@@ -201,7 +204,7 @@ class SuppressionStudy(Study):
         fig, axes = plt.subplots(1, len(decays), figsize=(4 * len(decays), 3.6), squeeze=False)
         for ax, dec in zip(axes[0], decays, strict=True):
             m = np.array([[ratio[(f, g, dec)] for g in gains] for f in ths])
-            im = ax.imshow(np.where(np.isfinite(m), m, np.nan), cmap="coolwarm", vmin=0.8, vmax=1.2, origin="lower",
+            im = ax.imshow(np.where(np.isfinite(m), m, np.nan), cmap="coolwarm", vmin=0.5, vmax=1.5, origin="lower",
                            aspect="auto")
             for i in range(len(ths)):
                 for j in range(len(gains)):
@@ -218,8 +221,9 @@ class SuppressionStudy(Study):
         fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="IAE on / off")
         return Figure("suppression_sweep", "Where suppression helps, does nothing or destabilises",
                       figure_png(fig), f"'{SWEEP_CASE}'; IAE of MPC-PID with suppression over without (same seeds): "
-                      f"below {1 - NO_EFFECT_BAND:g} helps, within ±{NO_EFFECT_BAND:g} nothing, above worse; "
-                      "'diverged' where a run did not complete.")
+                      f"below {1 - NO_EFFECT_BAND:g} helps, within ±{NO_EFFECT_BAND:g} nothing, above worse, above "
+                      f"{DESTABILISED_RATIO:g} destabilised (a limit cycle that outlasts the pulse); 'diverged' where a "
+                      "run did not complete.")
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
@@ -276,6 +280,8 @@ def _paired(per, cases, a_label, b_label, measure) -> tuple[list[float], list[fl
 def _effect(ratio: float) -> str:
     if not math.isfinite(ratio):
         return "destabilises (diverged)"
+    if ratio > DESTABILISED_RATIO:
+        return "destabilises (IAE more than doubled)"
     if ratio < 1 - NO_EFFECT_BAND:
         return "helps"
     if ratio > 1 + NO_EFFECT_BAND:
