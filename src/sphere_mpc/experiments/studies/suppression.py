@@ -222,8 +222,8 @@ class SuppressionStudy(Study):
         return Figure("suppression_sweep", "Where suppression helps, does nothing or destabilises",
                       figure_png(fig), f"'{SWEEP_CASE}'; IAE of MPC-PID with suppression over without (same seeds): "
                       f"below {1 - NO_EFFECT_BAND:g} helps, within ±{NO_EFFECT_BAND:g} nothing, above worse, above "
-                      f"{DESTABILISED_RATIO:g} destabilised (a limit cycle that outlasts the pulse); 'diverged' where a "
-                      "run did not complete.")
+                      f"{DESTABILISED_RATIO:g} destabilised (a limit cycle that outlasts the pulse); 'diverged' "
+                      "where a run did not complete.")
 
     def claims(self, set_name: str) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
