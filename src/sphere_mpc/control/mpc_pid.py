@@ -197,6 +197,8 @@ class MpcPidController:
         self._prev_x: np.ndarray | None = None
         self._prev_t: float | None = None
         self._prev_tau: np.ndarray | None = None
+        self._det_ub = np.empty((8, 4))  # the detector window's inputs (applied torques in place of the plan's)
+        self._tau_avg = np.empty(3)
         #: the detector's last residual acceleration [z_dot m/s^2, p, q, r rad/s^2] (NaN before the first)
         self.last_residual = np.full(4, np.nan)
         self._last_t: float | None = None
@@ -259,7 +261,8 @@ class MpcPidController:
         detect = self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t
         tau = measurement.applied_torque_nm
         if tau is not None:
-            tau = np.asarray(tau, dtype=float)
+            if type(tau) is not np.ndarray or tau.dtype != np.float64:
+                tau = np.asarray(tau, dtype=float)
             if tau.shape != (3,) or not math.isfinite(tau.dot(tau)):
                 tau = None
         res = ur = cmd = None
@@ -345,8 +348,13 @@ class MpcPidController:
         pieces, row0 = pred.window(prop, self._prev_t, t_meas)
         if tau is None or self._prev_tau is None or pieces.shape[0] == 0:
             return pieces, pred._ub, row0
-        ub = pred._ub[row0:row0 + pieces.shape[0]].copy()
-        ub[:, 1:4] = 0.5 * (tau + self._prev_tau)
+        n = pieces.shape[0]
+        ub = self._det_ub if n <= self._det_ub.shape[0] else np.empty((n, 4))
+        ub[:n] = pred._ub[row0:row0 + n]
+        avg = self._tau_avg
+        np.add(tau, self._prev_tau, out=avg)
+        avg *= 0.5
+        ub[:n, 1:4] = avg
         return pieces, ub, 0
 
     def _choose(self, t_s: float, res: MpcResult) -> tuple[np.ndarray, np.ndarray]:
