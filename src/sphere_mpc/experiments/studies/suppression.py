@@ -63,7 +63,7 @@ QUICK_CASES = ("pulse 0.8 N m, 50 ms", "pulse 0.4 N m, 300 ms", "sustained 0.2 N
 SWEEP_CASE = "pulse 0.4 N m, 300 ms"
 #: sweep grid: Th as a multiple of the derived default, Dvalue, per-cycle decay
 SWEEP_FULL = {"th_factor": (0.25, 0.5, 1.0, 2.0), "gain": (0.1, 0.3, 1.0, 2.0, 4.0), "decay": (0.5, 0.8, 0.95)}
-SWEEP_QUICK = {"th_factor": (0.25, 1.0), "gain": (0.1, 1.0, 4.0), "decay": (0.8, 0.95)}
+SWEEP_QUICK = {"th_factor": (0.25, 1.0, 2.0), "gain": (0.1, 1.0, 4.0), "decay": (0.8, 0.95)}
 #: run length of the sustained-torque cases (quick, full), s
 SUSTAINED_S = {True: 6.0, False: 8.0}
 #: "removes the steady offset": the remaining |offset| is below this, deg (a tenth of a degree: the order of the
@@ -195,13 +195,15 @@ class SuppressionStudy(Study):
             ax.grid(alpha=0.3, axis="y")
         axes[0].legend(fontsize=7)
         return Figure("suppression_cases", "Disturbance cases with and without suppression", figure_png(fig),
-                      "Mean over seeds. Suppression off: the same MPC-PID without Algorithm 2's term.")
+                      "Mean over seeds. Suppression off: the same MPC-PID without Algorithm 2's term. Gusts have no "
+                      "onset, so no peak (their IAE is in the table).")
 
     def _sweep_figure(self, ratio) -> Figure:
         plt = _plt()
         decays = self.grid["decay"]
         ths, gains = self.grid["th_factor"], self.grid["gain"]
-        fig, axes = plt.subplots(1, len(decays), figsize=(4 * len(decays), 3.6), squeeze=False)
+        fig, axes = plt.subplots(1, len(decays), figsize=(4.6 * len(decays), 3.6), squeeze=False)
+        fig.subplots_adjust(wspace=0.45)
         for ax, dec in zip(axes[0], decays, strict=True):
             m = np.array([[ratio[(f, g, dec)] for g in gains] for f in ths])
             im = ax.imshow(np.where(np.isfinite(m), m, np.nan), cmap="coolwarm", vmin=0.5, vmax=1.5, origin="lower",
