@@ -225,10 +225,11 @@ def test_closed_loop_ablation_switches_change_results():
 
 
 @pytest.mark.parametrize("variant", ["mpc-pid", "mpc"])
-def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
+@pytest.mark.parametrize("with_tau", [False, True])
+def test_fused_fixed_step_equals_predict_solve_and_tm(variant, with_tau):
     """The fixed model's one-call fast path (delay prediction + unconstrained shortcut + Tm) gives the commands
     of the separate steps (predictor.predict, LinearMPC.solve, input_and_rates), DAQP cycles and detector
-    firings included."""
+    firings included; with and without reported applied torques (Algorithm 2's residual)."""
     params = Params()
     rng = np.random.default_rng(4)
     fused, plain = MpcPidController(params, variant), MpcPidController(params, variant, fused=False)
@@ -243,7 +244,7 @@ def test_fused_fixed_step_equals_predict_solve_and_tm(variant):
         e = np.radians([30.0 * min(1.0, j / 40), 0.0, 0.0]) + rng.normal(0, 0.05, 3)
         w = rng.normal(0, 0.3, 3) + (rng.normal(0, 2.0, 3) if j % 17 == 5 else 0.0)
         m = Measurement(t_s=t, euler_rad=e, rates_rad_s=w, z_m=0.02 * rng.normal(), vz_m_s=0.1 * rng.normal(),
-                        voltage_v=12.0)
+                        voltage_v=12.0, applied_torque_nm=rng.normal(0, 0.2, 3) if with_tau else None)
         a, b = fused.update(t, m, ref), plain.update(t, m, ref)
         np.testing.assert_allclose(a.setpoint, b.setpoint, rtol=1e-9, atol=1e-11)
         assert a.thrust_n == pytest.approx(b.thrust_n, rel=1e-12)
