@@ -224,6 +224,10 @@ def test_disturbance_scenario_injects_a_collision_the_controller_rejects():
         assert res["disturbance_injected"] is True and sitl.stats.injections == 1
         assert res["max_error_deg"] > 2.0  # the 120 deg/s jump was felt ...
         assert abs(math.degrees(sitl.sim.true_euler()[0])) < 1.0  # ... and rejected by the end
+        # the applied torques crossed the link (ACTUATOR_CONTROL_TARGET) and Algorithm 2's detector saw the jump
+        tau = gs.telemetry.applied_torque_nm
+        assert tau is not None and np.all(np.abs(tau) <= 1.1)
+        assert gs.controller.detector.fire_count >= 1
     finally:
         stop_sitl(sitl, th)
         client.close()

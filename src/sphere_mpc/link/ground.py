@@ -236,7 +236,7 @@ class GroundStation:
             self.stats.msgs_dropped += (frame.seq - self._last_seq - 1) % 256
         self._last_seq = frame.seq
         kind = msg.get_type()
-        if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS"):
+        if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS", "ACTUATOR_CONTROL_TARGET"):
             if self.telemetry.update(msg, now) and len(self._attitude_arrivals) < 4096:
                 self._attitude_arrivals.append(now)
         elif kind == "TIMESYNC" and msg.tc1 != 0:
