@@ -174,3 +174,12 @@ def test_suppression_off_qp_equals_plain_mpc():
     x = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0])
     plain = LinearMPC(params).solve(c.predictor.predict(c._hover_prop, x, 0.01, 0.01), ref)
     np.testing.assert_allclose(cmd.setpoint, plain.states[params.mpc.lookahead_steps - 1, 5:8], atol=1e-9)
+
+
+@pytest.mark.parametrize("field", ["disturbance_threshold_rad_s2", "disturbance_threshold_z_m_s2"])
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf")])
+def test_thresholds_are_validated_in_params(field, bad):
+    from sphere_mpc.params import MpcParams
+
+    with pytest.raises(ConfigError, match=field):
+        MpcParams(**{field: bad})
