@@ -115,6 +115,12 @@ def _mpc(variant: str) -> Callable[..., Controller]:
     return factory
 
 
+def _offset_free(params: Params, **switches: bool) -> Controller:
+    from .offset_free import OffsetFreeMpcController
+
+    return OffsetFreeMpcController(params, **switches)
+
+
 register("pid", _pid, switches=("voltage_compensation",),
          description="cascaded PID baseline: angle PID -> body rates, altitude PID -> thrust")
 register("mpc", _mpc("mpc"), switches=SWITCHES, mode=CommandMode.TORQUES,
@@ -125,3 +131,5 @@ register("pid-ff", _pid_ff, switches=("voltage_compensation",),
          description="the PID baseline with reference feedforward (its fair share of the MPC's preview): the "
                      "angle setpoint advanced by the command latency, plus the reference's rate as a body-rate "
                      "feedforward")
+register("mpc-offset-free", _offset_free, switches=("voltage_compensation",), mode=CommandMode.TORQUES,
+         description="not in the paper: offset-free MPC, augmented-state Kalman disturbance observer, torques")

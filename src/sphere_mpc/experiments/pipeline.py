@@ -39,6 +39,7 @@ from .studies import (
     StepStudy,
     Study,
     StudyConfig,
+    SuppressionStudy,
     Table4Study,
     VoltageStudy,
     claims_rows,
@@ -48,7 +49,7 @@ from .tuning import GAIN_NAMES, TuningResult, save_tuning, tune_pid
 COMPARISON_SET = "paper-table2"
 #: the controllers the paper compares (registry names): each must build, or the run fails (a comparison with one
 #: side missing is not the paper's)
-KINDS = ("pid", "mpc-pid", "pid-ff")
+KINDS = ("pid", "mpc-pid", "pid-ff", "mpc", "mpc-offset-free")
 
 
 @dataclass
@@ -191,6 +192,7 @@ def run_pipeline(
             st["collision"] = CollisionStudy(ctx, p)
             st["loss"] = LossStudy(ctx, p)
             st["voltage"] = VoltageStudy(ctx, p)
+            st["suppression"] = SuppressionStudy(ctx, p)
         per_set[p.name] = st
         ordered += list(st.values())
     trial_lists = [s.trials() for s in ordered]
@@ -205,7 +207,7 @@ def run_pipeline(
     wall = time.perf_counter() - t0
 
     main = ctx.main
-    order = ["step", "disturbance", "collision", "delay", "loss", "table4", "arpi", "voltage"]
+    order = ["step", "disturbance", "suppression", "collision", "delay", "loss", "table4", "arpi", "voltage"]
     sections: list[Section] = []
     claims_sec = claims_section(claims)
     sections.append(claims_sec)
