@@ -94,7 +94,8 @@ def test_suppression_study_pairs_seeds_and_reads_the_measures_it_names():
     rows = {r["claim"]: r for r in st.claims("p")}
     pulse = rows["Algorithm 2's suppression reduces the peak error of a torque pulse"]
     assert pulse["verdict"] == "holds"
-    assert pulse["paired"]["a"] == [2.0] * 4 and pulse["paired"]["b"] == [3.0] * 4  # 2 pulse cases x 2 seeds
+    # 2 pulse cases x 3 seeds, every pair on minus off = 2 - 3: a zero-width interval at -1
+    assert pulse["n"] == 6 and pulse["ci_low"] == pulse["ci_high"] == -1.0
     sustained = [r for c, r in rows.items() if c.startswith("Offset-free MPC removes")]
     assert len(sustained) == 2 and all(r["verdict"] == "holds" for r in sustained)
     ratios = st.numbers["sweep"]

@@ -15,20 +15,21 @@ from typing import Any
 import numpy as np
 
 from ...params import Params
+from .. import stats
 from ..report import Figure, Section, Table, figure_png
 from ..runner import Trial
 from .common import (
+    ALT_KEY,
     MPC_PID,
     PID,
     Context,
     ControllerSpec,
     Study,
-    _clearly_less,
     _plt,
-    claim_adder,
     make_trial,
     mean_sd,
     num,
+    paired_claim,
 )
 
 SEED_SUPPRESSION = 50_000
@@ -85,7 +86,8 @@ class SuppressionStudy(Study):
         self.params = params
         quick = ctx.cfg.quick
         self.cases = list(QUICK_CASES if quick else CASES)
-        self.seeds = [SEED_SUPPRESSION + i for i in range(2 if quick else 5)]
+        # 3 seeds at least: a paired interval needs 3 pairs (experiments.stats), even in the quick run
+        self.seeds = [SEED_SUPPRESSION + i for i in range(3 if quick else 5)]
         self.duration_s = 3.0 if quick else 4.0
         cand = [PID, MPC_PID, SUPPRESSION_OFF, PLAIN_MPC, OFFSET_FREE]
         self.specs = [s for s in cand if s.kind in ctx.available]
@@ -232,7 +234,6 @@ class SuppressionStudy(Study):
         per = self.numbers.get("per")
         if not per:
             return rows
-        add = claim_adder(rows)
         labels = {s.label for s in self.specs}
         on, off = MPC_PID.label, SUPPRESSION_OFF.label
         if {on, off} <= labels:
@@ -244,10 +245,10 @@ class SuppressionStudy(Study):
                 a, b = _paired(per, cases, on, off, measure)
                 if not a:
                     continue
-                ok = _clearly_less(float(np.mean(a)), float(np.mean(b))) if np.isfinite(a + b).all() else None
-                add(f"Algorithm 2's suppression reduces {what}", "IV.B, Fig. 7, Alg. 2", "yes", set_name,
-                    f"on {np.mean(a):.3f}, off {np.mean(b):.3f} ({_unit(measure)}; {len(a)} paired runs)", ok)
-                rows[-1]["paired"] = {"a": a, "b": b, "unit": _unit(measure), "a_label": on, "b_label": off}
+                # pairs pooled over the kind's cases (same seeds in each): the interval is of the mean difference
+                rows.append(paired_claim(f"Algorithm 2's suppression reduces {what}", "IV.B, Fig. 7, Alg. 2", "yes",
+                                         set_name, a=a, b=b, a_label=on, b_label=off, unit=_unit(measure),
+                                         spec=".3f", what=f"suppression on minus off, {len(cases)} case(s)"))
         of = OFFSET_FREE.label
         for base in (on, PLAIN_MPC.label):
             if {of, base} <= labels:
@@ -255,12 +256,18 @@ class SuppressionStudy(Study):
                 a, b = _paired(per, cases, of, base, "offset")
                 if not a:
                     continue
-                ma, mb = float(np.mean(a)), float(np.mean(b))
-                ok = bool(ma < OFFSET_REMOVED_DEG and _clearly_less(ma, mb)) if np.isfinite(a + b).all() else None
-                add(f"Offset-free MPC removes the steady offset of a sustained torque (|offset| < "
-                    f"{OFFSET_REMOVED_DEG:g}°, and below {base}'s)", "not in the paper (standard comparison)", "n/a",
-                    set_name, f"|offset| {np.mean(a):.3f}° vs {np.mean(b):.3f}° ({len(a)} paired runs)", ok)
-                rows[-1]["paired"] = {"a": a, "b": b, "unit": "deg", "a_label": of, "b_label": base}
+                row = paired_claim(f"Offset-free MPC removes the steady offset of a sustained torque (|offset| < "
+                                   f"{OFFSET_REMOVED_DEG:g}°, and below {base}'s)",
+                                   "not in the paper (standard comparison)", "n/a", set_name, a=a, b=b, a_label=of,
+                                   b_label=base, unit="°", spec=".3f", what=f"|offset| {of} minus {base}")
+                worst = max(a)
+                if not worst < OFFSET_REMOVED_DEG:  # below the other's perhaps, but not removed: whatever the reading
+                    for r in (row, row.get(ALT_KEY) or {}):
+                        if r.get("verdict") == stats.HOLDS:
+                            r["verdict"] = stats.DOES_NOT_HOLD
+                        if "ours" in r:
+                            r["ours"] += f"; largest |offset| {worst:.3f}° is not below {OFFSET_REMOVED_DEG:g}°"
+                rows.append(row)
         return rows
 
 

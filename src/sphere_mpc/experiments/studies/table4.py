@@ -209,17 +209,26 @@ class Table4Study(Study):
         raw = self.numbers.get("raw", {})
         labels = self.numbers.get("labels", [])
         paper_rows = f"{paper_table4_rows_mpc_pid_lower()}/{len(PAPER_TABLE4)}"  # the paper's MPC-PID lower
-        for pid_label in ("PID", TUNED_LABEL):
-            claim = f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row"
-            paper = (f"{paper_rows} rows (real flight, vs its PID)" if pid_label == "PID"
-                     else f"(the paper has no tuned PID; vs its PID: {paper_rows} rows)")
-            if "MPC-PID" in labels and pid_label in labels:
-                pairs = {r: (raw[r]["MPC-PID"], raw[r][pid_label]) for r in TABLE4_ROWS}
-                rows.append(family_claim(claim, "Table IV, V.F", paper, set_name, pairs=pairs, unit="°",
-                                         what=f"MPC-PID minus {pid_label} RMSE"))
-            else:
-                rows.append(not_testable_row(claim, "Table IV", paper, set_name, "controller not available",
-                                             f"a build of {pid_label} and MPC-PID"))
+        # both readings of Algorithm 2 line 14 (issue 10): the MPC-PID with the reference over its horizon
+        # (default) and with the current reference held over it (the reading before issue 10)
+        mpc_readings = (("MPC-PID", "reference preview over the horizon (default: Algorithm 2 line 14)"),
+                        (MPC_PID_NO_PREVIEW.label, "no preview: the current reference held over the horizon"))
+        for mpc_label, reading in mpc_readings:
+            if mpc_label not in labels:
+                continue
+            for pid_label in ("PID", TUNED_LABEL, PID_FF.label):
+                if pid_label == PID_FF.label and pid_label not in labels:
+                    continue  # the feedforward PID is an addition of ours: no row when a study leaves it out
+                claim = f"MPC-PID has a lower angle RMSE than {pid_label} in every Table IV row"
+                paper = (f"{paper_rows} rows (real flight, vs its PID)" if pid_label == "PID"
+                         else f"(the paper has no {pid_label}; vs its PID: {paper_rows} rows)")
+                if pid_label in labels:
+                    pairs = {r: (raw[r][mpc_label], raw[r][pid_label]) for r in TABLE4_ROWS}
+                    rows.append(family_claim(claim, "Table IV, V.F", paper, set_name, pairs=pairs, unit="°",
+                                             reading=reading, what=f"{mpc_label} minus {pid_label} RMSE"))
+                else:
+                    rows.append(not_testable_row(claim, "Table IV", paper, set_name, "controller not available",
+                                                 f"a build of {pid_label} and MPC-PID", reading=reading))
 
         def paper_seq(lab: str, conds: Sequence[str]) -> str:
             idx = {"MPC-PID": 0, "PID": 1}.get(lab)
