@@ -284,7 +284,11 @@ def run_pipeline(
         f"Controllers: PID = the dual-loop cascaded PID with Table III gains; {TUNED_LABEL} = the same "
         "PID with "
         "gains tuned by Optuna on disjoint training seeds; MPC-PID = the paper's MPC-PID with delay "
-        "compensation and disturbance suppression.",
+        "compensation, disturbance suppression (Algorithm 2, threshold in rad/s^2 from the residual's noise) and "
+        "the reference over its horizon (Algorithm 2 line 14). Beside them, labelled as ours, not the paper's: "
+        "MPC-PID, no preview (the current reference held over the horizon: the other reading of line 14); PID, "
+        "reference feedforward (the PID given the same knowledge of the future reference, in a PID's form); the "
+        "torque MPC and an offset-free MPC with a disturbance observer (disturbance suppression section).",
         "Simulation choices (see docs/paper-notes.md): latency sits on the link between the outer loop and the "
         "flight controller for every controller (one delay step = one 10 ms control period); Table IV scales the "
         "simulated plant only; no trial has a wall-clock solve deadline (computation time is not part of a "
