@@ -425,3 +425,14 @@ def test_solve_mode_must_match_the_model_argument():
     c = mpc.solve(x0, np.array([1.0, 0.1, 0.0, 0.0]), mode="relinearised", model=model)
     np.testing.assert_allclose(b.plan, a.plan, atol=1e-12)
     np.testing.assert_allclose(c.plan, a.plan, atol=1e-8)
+
+
+def test_every_status_is_an_enum_member_with_its_detail_apart():
+    """Solved and failed solves carry a QpStatus (compared by identity, not text); the free text is `detail`."""
+    from sphere_mpc.control.qp import QpStatus
+
+    mpc = LinearMPC(Params())
+    ok = mpc.solve(np.zeros(8), np.array([1.0, 0.1, 0.0, 0.0]))
+    assert ok.status is QpStatus.OPTIMAL and ok.detail == "" and ok.reason == "optimal"
+    bad = mpc.solve(np.full(8, np.nan), np.array([1.0, 0.1, 0.0, 0.0]))
+    assert bad.status is QpStatus.NON_FINITE_INPUT and not bad.ok and bad.cost is None

@@ -213,15 +213,21 @@ class MpcResult:
     """
 
     __slots__ = ("_plan", "_states", "_dstates", "_src", "_cost", "_cost_terms", "status", "ok", "solve_time_s",
-                 "iterations")
+                 "iterations", "detail")
 
-    def __init__(self, plan: np.ndarray | None, states: np.ndarray | None, status: str, ok: bool,
+    def __init__(self, plan: np.ndarray | None, states: np.ndarray | None, status: QpStatus, ok: bool,
                  solve_time_s: float, iterations: int | None, cost: float | None = None,
                  disturbance_states: np.ndarray | None = None, source: tuple | None = None,
-                 cost_terms: tuple | None = None) -> None:
+                 cost_terms: tuple | None = None, detail: str = "") -> None:
         self._plan, self._states, self._dstates, self._src = plan, states, disturbance_states, source
         self._cost, self._cost_terms = cost, cost_terms
         self.status, self.ok, self.solve_time_s, self.iterations = status, ok, solve_time_s, iterations
+        self.detail = detail  # a failure's free text (which exception, which flag, how long); "" when solved
+
+    @property
+    def reason(self) -> str:
+        """The status with its detail, for a log line."""
+        return f"{self.status} ({self.detail})" if self.detail else str(self.status)
 
     @property
     def cost(self) -> float | None:
@@ -522,7 +528,7 @@ class LinearMPC:
             raise ConfigError(f"reference must have shape (4,) or ({self.horizon}, 4), got {ref.shape}")
         dist = np.zeros(len(DISTURBANCE_STATES)) if disturbance is None else np.asarray(disturbance, float)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(dist))):
-            return self._failed("non-finite input", t0)
+            return self._failed(QpStatus.NON_FINITE_INPUT, t0)
         relin = mode is SolveMode.RELINEARISED
         u_r = self.u_ref if u_ref is None else np.asarray(u_ref, float)
         if (relin and held and not self.terminal_cost and self._state_rows[0].size == 0 and x.shape == (N_STATES,)
@@ -583,7 +589,7 @@ class LinearMPC:
         """:meth:`.DaqpModels.solve` with model ``key``: ``(x, fval, flag, info)``, or a failed MpcResult."""
         out = self._qp.solve(key, setup, update, sense0)
         if type(out) is QpFailure:
-            return self._failed(out.why, t0, iterations=out.iterations)
+            return self._failed(out.status, t0, out.detail, out.iterations)
         return out
 
     def _solve_fast(self, x: np.ndarray, ref: np.ndarray, dist: np.ndarray | None, t0: float) -> MpcResult:
@@ -605,7 +611,7 @@ class LinearMPC:
         """DAQP on the fixed-model QP for ``z = [x; r; d; 1]`` (f = G z, plus ``Fr delta`` for a preview that
         departs from r by ``delta`` (4N)), warm-started from its last solve."""
         if not math.isfinite(z.dot(z)):
-            return self._failed("non-finite input", t0)
+            return self._failed(QpStatus.NON_FINITE_INPUT, t0)
         f = self._g_stack.dot(z)
         if delta is not None and delta.size:
             f = f + self._fixed["Fr"].dot(delta)
@@ -671,7 +677,7 @@ class LinearMPC:
         # DAQP's O(n^3) refactorisation of a new H (the same QP, tested against CVXPY).
         c, info = dpotrf(h, lower=1, clean=1, overwrite_a=0)
         if info != 0:
-            return self._failed(f"re-linearised Hessian not positive definite (dpotrf {info})", t0)
+            return self._failed(QpStatus.NOT_POSITIVE_DEFINITE, t0, f"re-linearised, dpotrf {info}")
         if self.unconstrained_shortcut:
             w, info = dpotrs(c, f, lower=1)
             if info == 0:
@@ -681,10 +687,10 @@ class LinearMPC:
                     return MpcResult(None, None, _OPTIMAL, True, time.perf_counter() - t0, 0, None, None,
                                      ("rollout", self, w, *src_tail), cost_terms)
         if not math.isfinite(f.dot(f)):
-            return self._failed("non-finite input", t0)
+            return self._failed(QpStatus.NON_FINITE_INPUT, t0)
         linv, info = dtrtri(c, lower=1)
         if info != 0:
-            return self._failed(f"re-linearised Hessian factor singular (dtrtri {info})", t0)
+            return self._failed(QpStatus.SINGULAR_FACTOR, t0, f"re-linearised, dtrtri {info}")
         a_v = np.ascontiguousarray(linv.T)  # w = L^-T v
         f_v = linv.dot(f)
         self.counts["daqp"] += 1
@@ -725,10 +731,10 @@ class LinearMPC:
             self._rate_rows[k] = blk
         return blk
 
-    def _failed(self, why: str, t0: float, iterations: int | None = None) -> MpcResult:
+    def _failed(self, status: QpStatus, t0: float, detail: str = "", iterations: int | None = None) -> MpcResult:
         nan_plan = np.full((self.horizon, N_INPUTS), np.nan)
-        return MpcResult(plan=nan_plan, states=np.full((self.horizon, N_STATES), np.nan), status=why, ok=False,
-                         solve_time_s=time.perf_counter() - t0, iterations=iterations)
+        return MpcResult(plan=nan_plan, states=np.full((self.horizon, N_STATES), np.nan), status=status, ok=False,
+                         solve_time_s=time.perf_counter() - t0, iterations=iterations, detail=detail)
 
     # ----- reference quantities for tests and the benchmark ---------------------------------------
     def unconstrained_gain(self) -> tuple[np.ndarray, np.ndarray]:

@@ -49,6 +49,7 @@ from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator, _nb_propa
 from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect, thresholds
 from .mpc import _NO_DELTA, _NO_KR, LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
 from .pid import wrap_angle
+from .qp import QpStatus
 
 VARIANTS = ("mpc-pid", "mpc")
 
@@ -341,7 +342,8 @@ class MpcPidController:
         deadline = self.params.mpc.max_solve_time_s  # None: no wall-clock deadline (simulation)
         if res.ok and deadline is not None and step_time > deadline:
             res = MpcResult(np.full((self.mpc.horizon, 4), np.nan), np.full((self.mpc.horizon, N_STATES), np.nan),
-                            f"time-out ({step_time * 1e6:.0f} us)", False, res.solve_time_s, res.iterations)
+                            QpStatus.TIME_OUT, False, res.solve_time_s, res.iterations,
+                            detail=f"{step_time * 1e6:.0f} us")
             ur = cmd = None
         if ur is not None:  # fast path: the plan is fine and its first input and Tm rates are finite
             self._plan, self._plan_t = res, t_s
@@ -389,10 +391,10 @@ class MpcPidController:
             k = int(math.floor((t_s - self._plan_t) / self.step_s + 1e-9))
             n = self._plan.plan.shape[0]
             if 0 <= k < n:
-                self.stats.log(t_s, f"mpc fallback: {res.status}; previous plan shifted by {k} step(s)")
+                self.stats.log(t_s, f"mpc fallback: {res.reason}; previous plan shifted by {k} step(s)")
                 return self._finite_or_hover(t_s, self._plan.plan[k].copy(),
                                              self._tm_rates(self._plan, min(k + la - 1, n - 1)))
-        self.stats.log(t_s, f"mpc fallback: {res.status}; safe hover")
+        self.stats.log(t_s, f"mpc fallback: {res.reason}; safe hover")
         return self.u_hover.copy(), np.zeros(3)
 
     def _finite_or_hover(self, t_s: float, u0: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -153,7 +153,7 @@ class OffsetFreeMpcController:
             u0 = res.plan[0]
         else:
             self.stats.fallbacks += 1
-            self.stats.log(t_s, f"mpc fallback: {res.status}; safe hover")
+            self.stats.log(t_s, f"mpc fallback: {res.reason}; safe hover")
             u0 = self.u_hover
         thrust = float(np.clip(u0[0], *self._thrust_lim))
         torques = np.clip(u0[1:], -self._torque_limit, self._torque_limit)

@@ -21,7 +21,9 @@ from ..solver_build import daqp  # refuses a DAQP build this CPU cannot run (SIG
 
 
 class QpStatus(StrEnum):
-    """DAQP's exit flag as a status; a ``str`` enum, so it compares equal to the old status strings."""
+    """The status of an MPC solve: DAQP's exit flag, or why no QP was solved; a ``str`` enum, so it compares equal
+    to the old status strings. The free text of a failure (which solver exception, how long a time-out) is
+    :attr:`~.mpc.MpcResult.detail`."""
 
     OPTIMAL = "optimal"  # flag 1
     SOFT_OPTIMAL = "soft-optimal"  # flag 2: optimal with soft constraints violated
@@ -32,6 +34,14 @@ class QpStatus(StrEnum):
     NONCONVEX = "nonconvex"
     OVERDETERMINED_INITIAL_SET = "overdetermined-initial-set"
     TIME_LIMIT = "time-limit"
+    # no QP solved (or its solution refused)
+    NON_FINITE_INPUT = "non-finite input"
+    NON_FINITE_SOLUTION = "non-finite solution"
+    SOLVER_EXCEPTION = "solver exception"
+    NOT_POSITIVE_DEFINITE = "hessian not positive definite"
+    SINGULAR_FACTOR = "hessian factor singular"
+    UNKNOWN_FLAG = "unknown solver flag"
+    TIME_OUT = "time-out"  # the whole controller step missed mpc.max_solve_time_s
 
     @property
     def ok(self) -> bool:
@@ -45,18 +55,18 @@ _FLAG_STATUS = {1: QpStatus.OPTIMAL, 2: QpStatus.SOFT_OPTIMAL, -1: QpStatus.INFE
 _OK_FLAGS = (1, 2)
 
 
-def qp_status(flag: int) -> QpStatus | str:
-    """The :class:`QpStatus` of DAQP exit flag ``flag`` (an unknown flag: its number as text)."""
-    return _FLAG_STATUS.get(flag, str(flag))
+def qp_status(flag: int) -> QpStatus:
+    """The :class:`QpStatus` of DAQP exit flag ``flag``."""
+    return _FLAG_STATUS.get(flag, QpStatus.UNKNOWN_FLAG)
 
 
 class QpFailure:
-    """A failed solve: why (one line) and DAQP's iteration count when it got that far."""
+    """A failed solve: its status, a line of detail and DAQP's iteration count when it got that far."""
 
-    __slots__ = ("why", "iterations")
+    __slots__ = ("status", "detail", "iterations")
 
-    def __init__(self, why: str, iterations: int | None = None) -> None:
-        self.why, self.iterations = why, iterations
+    def __init__(self, status: QpStatus, detail: str = "", iterations: int | None = None) -> None:
+        self.status, self.detail, self.iterations = status, detail, iterations
 
 
 class DaqpModels:
@@ -84,7 +94,7 @@ class DaqpModels:
                 solver = daqp.Model()
                 flag, _ = setup(solver)
                 if flag < 0:
-                    return QpFailure(f"solver setup failed ({flag})")
+                    return QpFailure(QpStatus.SOLVER_EXCEPTION, f"setup failed, DAQP flag {flag}")
                 solver.settings = {"iter_limit": self.iter_limit}
                 self._models[key] = solver
             else:
@@ -95,11 +105,12 @@ class DaqpModels:
             x, fval, flag, info = solver.solve()
         except Exception as exc:  # noqa: BLE001 - any solver exception becomes a failed result
             self._models.pop(key, None)
-            return QpFailure(f"solver exception: {exc}")
+            return QpFailure(QpStatus.SOLVER_EXCEPTION, str(exc))
         x = np.asarray(x)
         if flag not in _OK_FLAGS or not math.isfinite(x.dot(x)):
             self._models.pop(key, None)
-            return QpFailure(f"solver status {_FLAG_STATUS.get(flag, flag)}", int(info.get("iterations", 0)))
+            status = QpStatus.NON_FINITE_SOLUTION if flag in _OK_FLAGS else qp_status(flag)
+            return QpFailure(status, f"DAQP flag {flag}", int(info.get("iterations", 0)))
         return x, fval, flag, info
 
 
