@@ -4,6 +4,7 @@ half-written file under a final name. Used by every module that writes results."
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -13,6 +14,10 @@ from .errors import ConfigError
 # Read once at import (os.umask can only be read by setting it).
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+
+#: the names this module's temporary files get: ``.<final name>.<mkstemp's 8 random characters>.tmp`` (and the
+#: write probe's ``.write-probe.<random>.tmp``); only these are ever removed as stale
+_TEMP_NAME = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
@@ -51,9 +56,32 @@ def ensure_output_dir(out: str | Path) -> Path:
     if not out.is_dir():
         raise ConfigError(f"output path '{out}' is not a folder")
     try:
-        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.")
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.", suffix=".tmp")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
         raise ConfigError(f"output folder '{out}' is not writable: {exc.strerror or exc}") from None
     return out
+
+
+def is_temp_name(name: str) -> bool:
+    """True for the name of a temporary file this module creates (and nothing else)."""
+    return _TEMP_NAME.fullmatch(name) is not None
+
+
+def remove_stale_temp_files(folder: str | Path) -> int:
+    """Remove this module's temporary files left anywhere under ``folder`` by a killed process; their count.
+
+    Only call it while no other process can be writing under ``folder`` (the caller holds its lock): a live
+    writer's temporary file would be removed before its rename. Other files are never touched.
+    """
+    n = 0
+    for dirpath, _dirs, files in os.walk(folder):
+        for name in files:
+            if is_temp_name(name):
+                try:
+                    os.unlink(os.path.join(dirpath, name))
+                    n += 1
+                except FileNotFoundError:
+                    pass
+    return n

@@ -2,7 +2,8 @@
 
 Exit status: 0 done; 2 bad input (``--trials 0``, an unwritable output folder, a malformed parameter file,
 an unreachable scheduler), one line on stderr and nothing touched; 1 a trial failed (finished trials stay
-stored; rerun to resume); 130 interrupted (finished trials stay stored; rerun to resume).
+stored; rerun to resume); 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP (the trials in flight are
+stopped, finished trials stay stored; rerun to resume). Another run on the same ``--out`` is refused (exit 2).
 """
 
 from __future__ import annotations
@@ -11,8 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..atomic import ensure_output_dir
+from ..atomic import ensure_output_dir, remove_stale_temp_files
 from ..errors import ConfigError, SphereMpcError
+from ..lifecycle import FolderBusyError, FolderLock, exit_status, interrupted_by, terminate_as_interrupt
 
 PROG = "sphere-mpc reproduce"
 
@@ -94,7 +96,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
     from .pipeline import run_pipeline
 
     try:
-        with executor:
+        with terminate_as_interrupt(), executor, FolderLock(out, "output folder"):
+            # Holding the lock, no other run writes here: temporary files are a killed run's leftovers.
+            remove_stale_temp_files(out)
             outcome = run_pipeline(
                 out,
                 cfg,
@@ -104,7 +108,10 @@ def run_reproduce(args: argparse.Namespace) -> int:
                 command=command,
             )
     except KeyboardInterrupt:
-        return _fail(f"interrupted; finished trials are stored under {out / 'trials'}: rerun to resume", 130)
+        return _fail(f"interrupted ({interrupted_by()}); finished trials are stored under {out / 'trials'}: "
+                     "rerun to resume", exit_status())
+    except FolderBusyError as exc:
+        return _fail(str(exc))
     except TrialError as exc:
         return _fail(f"{exc} (finished trials are stored; rerun to resume)", 1)
     except SphereMpcError as exc:

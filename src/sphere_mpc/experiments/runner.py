@@ -32,6 +32,7 @@ from typing import Any
 from .. import __version__
 from ..atomic import atomic_write_text
 from ..errors import ConfigError, SphereMpcError
+from ..lifecycle import die_with_parent
 
 #: trial function used by the shipped studies (the real simulator)
 SIM_TRIAL_FN = "sphere_mpc.experiments.trials:run_sim_trial"
@@ -237,11 +238,12 @@ class Executor:
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(abort=exc_type is not None)
 
-    def close(self) -> None:
-        pass
+    def close(self, abort: bool = False) -> None:
+        """Release the workers; ``abort`` (an exception or a signal ends the run): stop the trials in flight
+        instead of waiting for them (their results would be thrown away)."""
 
     def run(self, trials: Sequence[Trial]) -> Iterable[tuple[int, dict[str, Any], float]]:
         raise NotImplementedError
@@ -292,11 +294,16 @@ class ProcessExecutor(Executor):
             import multiprocessing as mp
 
             os.environ.update(deterministic_env())
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            # Workers die with this process however it ends (kill -9 included): see lifecycle.die_with_parent.
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                                initializer=die_with_parent, initargs=(os.getpid(),))
         return self._pool
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         if self._pool is not None:
+            if abort:
+                for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+                    proc.terminate()  # a worker holds no file of ours: its result only ever reaches us
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
@@ -354,8 +361,8 @@ class DaskExecutor(Executor):
                 f"Dask workers run another QP solver build ({', '.join(other)}; here: {mine}): their results may "
                 "differ in the last bits and are stored under this machine's trial keys (see docs/reproduce.md)")
 
-    def close(self) -> None:
-        self.client.close()
+    def close(self, abort: bool = False) -> None:
+        self.client.close()  # the trials in flight are cancelled by run(); the cluster's workers are not ours
 
     def run(self, trials: Sequence[Trial]) -> Iterable[tuple[int, dict[str, Any], float]]:
         from distributed import as_completed
