@@ -26,6 +26,7 @@ from pathlib import Path
 
 from .errors import ConfigError
 
+
 class FolderBusyError(ConfigError):
     """Another live process holds the folder's lock."""
 
@@ -104,7 +105,8 @@ def die_with_parent(parent_pid: int) -> None:
 class FolderLock:
     """An exclusive, non-blocking lock on ``folder/.lock`` for as long as it is held (use as a context manager).
 
-    Raises FolderBusyError (a ConfigError, one line: the CLI's exit 2) when another live process holds it. The lock file stays
+    Raises FolderBusyError (a ConfigError, one line: the CLI's exit 2) when another live process holds it.
+    The lock file stays
     (removing it would race with a process that just opened it); it holds the holder's pid for the message.
     """
 
