@@ -106,8 +106,8 @@ class FolderLock:
     """An exclusive, non-blocking lock on ``folder/.lock`` for as long as it is held (use as a context manager).
 
     Raises FolderBusyError (a ConfigError, one line: the CLI's exit 2) when another live process holds it.
-    The lock file stays
-    (removing it would race with a process that just opened it); it holds the holder's pid for the message.
+    The lock file stays (removing it would race with a process that just opened it); it holds the holder's pid
+    for the message.
     """
 
     NAME = ".lock"
