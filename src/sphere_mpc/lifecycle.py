@@ -48,31 +48,36 @@ def interrupted_by() -> str:
     return signal.Signals(_received[0]).name if _received else "Ctrl-C"
 
 
-@contextlib.contextmanager
-def terminate_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread (once: later ones are
-    ignored, so the clean-up that KeyboardInterrupt starts is not cut short). Restores the previous handlers.
-    Does nothing outside the main thread (Python delivers signals to it only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    _received.clear()
+def _on_terminate(signum: int, frame: object) -> None:
+    if _received:
+        return  # already interrupted: let the clean-up finish
+    _received.append(signum)
+    raise KeyboardInterrupt
 
-    def handler(signum: int, frame: object) -> None:
-        if _received:
-            return  # already interrupted: let the clean-up finish
-        _received.append(signum)
-        raise KeyboardInterrupt
 
+def install_terminate_as_interrupt() -> dict[int, object]:
+    """From now on SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread, once (later ones are ignored,
+    so the clean-up that KeyboardInterrupt starts is not cut short); SIGHUP stays ignored if it was (``nohup``).
+    Returns the previous handlers. Does nothing outside the main thread (Python delivers signals to it only)."""
     previous: dict[int, object] = {}
+    if threading.current_thread() is not threading.main_thread():
+        return previous
+    _received.clear()
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is None:
             continue
         old = signal.getsignal(sig)
         if sig != signal.SIGTERM and old is signal.SIG_IGN:
-            continue  # nohup asked to survive a hang-up: keep it
+            continue
         previous[sig] = old
-        signal.signal(sig, handler)
+        signal.signal(sig, _on_terminate)
+    return previous
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """:func:`install_terminate_as_interrupt` for the block; the previous handlers are restored after it."""
+    previous = install_terminate_as_interrupt()
     try:
         yield
     finally:

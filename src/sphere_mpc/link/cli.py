@@ -10,13 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
-import threading
 from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError, LinkError, SphereMpcError
+from ..lifecycle import install_terminate_as_interrupt
 from ..params import load_params_reporting_warnings
 from .budget import DEFAULT_BAUD, Rates, budget_warning
 
@@ -26,11 +25,9 @@ def _eprint(prog: str, msg: str) -> None:
 
 
 def _sigterm_as_interrupt() -> None:
-    """SIGTERM (kill, closed terminal) ends the loops like Ctrl-C: cleanly, logs flushed, report printed."""
-    if threading.current_thread() is threading.main_thread():
-        def handler(signum, frame):
-            raise KeyboardInterrupt
-        signal.signal(signal.SIGTERM, handler)
+    """SIGTERM (kill) and SIGHUP (closed terminal) end the loops like Ctrl-C: cleanly, logs flushed and closed,
+    socket closed, report printed; a second signal during that clean-up is ignored so it completes."""
+    install_terminate_as_interrupt()
 
 
 def _finite_number(text: str) -> float:
