@@ -201,3 +201,34 @@ def test_rerun_after_sigkill_loads_what_was_stored_and_leaves_no_temporary_file(
     assert (int(m.group(1)), int(m.group(2))) == (30 - len(finished), len(finished))
     assert all(p.read_bytes() == b for p, b in finished.items())
     assert not stale.exists() and not [p for p in out.rglob("*") if is_temp_name(p.name)]
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_real_quick_reproduce_killed_then_rerun(tmp_path, sig):
+    """The acceptance check's sequence on the real studies: kill the parent alone mid-run, nothing of the run
+    is alive 5 s later, the rerun loads exactly what was stored, computes the rest, and leaves no temporary
+    file."""
+    out = tmp_path / "r"
+    cmd = [sys.executable, "-m", "sphere_mpc.experiments.cli", "--quick", "--trials", "12", "--out", str(out),
+           "--no-progress"]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _wait_stored(out, 8, proc, timeout_s=300)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+        assert _wait_group_gone(proc.pid, 5.0) == []
+    finally:
+        for p in _group(proc.pid):
+            p.kill()
+    assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 143), err
+    finished = {p: p.read_bytes() for p in (out / "trials").glob("*/*.json")}
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr
+    computed, loaded = map(int, re.search(r"(\d+) trials computed, (\d+) loaded", r.stdout).groups())
+    assert loaded == len(finished) and computed == TrialStore(out).count() - len(finished)
+    assert all(p.read_bytes() == b for p, b in finished.items())
+    assert not [p for p in out.rglob("*") if is_temp_name(p.name)]
