@@ -295,6 +295,8 @@ class ProcessExecutor(Executor):
 
             os.environ.update(deterministic_env())
             # Workers die with this process however it ends (kill -9 included): see lifecycle.die_with_parent.
+            # (PR_SET_PDEATHSIG fires when the *thread* that started a worker ends: the pool starts its
+            # workers in the thread that submits, the run's own.)
             self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
                                                 initializer=die_with_parent, initargs=(os.getpid(),))
         return self._pool
