@@ -58,7 +58,10 @@ def ensure_output_dir(out: str | Path) -> Path:
     try:
         fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe.", suffix=".tmp")
         os.close(fd)
-        os.unlink(probe)
+        try:
+            os.unlink(probe)
+        except FileNotFoundError:  # a starting run removing stale temporary files took it first
+            pass
     except OSError as exc:
         raise ConfigError(f"output folder '{out}' is not writable: {exc.strerror or exc}") from None
     return out

@@ -5,7 +5,8 @@ the seed). Its key is the SHA-256 of a canonical JSON of that configuration plus
 finished trial is found again whatever executor ran it. Each finished trial is stored as one JSON file
 ``DIR/trials/<key[:2]>/<key>.json``, written atomically (a temporary file in the same folder, then
 ``os.replace``): a killed run leaves no half-written file under a final name, and a rerun loads every
-finished trial instead of recomputing it (:class:`RunStats` counts both).
+finished trial instead of recomputing it (:class:`RunStats` counts both). A killed writer's temporary file is
+removed by the next run, at its start, while it holds the folder's lock (``experiments/cli.py``).
 
 Executors: local worker processes (``ProcessPoolExecutor``, one per core by default, started under
 :func:`deterministic_env`), an existing Dask distributed scheduler (``tcp://HOST:PORT``), or in-process
