@@ -5,7 +5,8 @@ the seed). Its key is the SHA-256 of a canonical JSON of that configuration plus
 finished trial is found again whatever executor ran it. Each finished trial is stored as one JSON file
 ``DIR/trials/<key[:2]>/<key>.json``, written atomically (a temporary file in the same folder, then
 ``os.replace``): a killed run leaves no half-written file under a final name, and a rerun loads every
-finished trial instead of recomputing it (:class:`RunStats` counts both).
+finished trial instead of recomputing it (:class:`RunStats` counts both). A killed writer's temporary file is
+removed by the next run, at its start, while it holds the folder's lock (``experiments/cli.py``).
 
 Executors: local worker processes (``ProcessPoolExecutor``, one per core by default, started under
 :func:`deterministic_env`), an existing Dask distributed scheduler (``tcp://HOST:PORT``), or in-process
@@ -32,6 +33,7 @@ from typing import Any
 from .. import __version__
 from ..atomic import atomic_write_text
 from ..errors import ConfigError, SphereMpcError
+from ..lifecycle import die_with_parent
 
 #: trial function used by the shipped studies (the real simulator)
 SIM_TRIAL_FN = "sphere_mpc.experiments.trials:run_sim_trial"
@@ -237,11 +239,12 @@ class Executor:
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(abort=exc_type is not None)
 
-    def close(self) -> None:
-        pass
+    def close(self, abort: bool = False) -> None:
+        """Release the workers; ``abort`` (an exception or a signal ends the run): stop the trials in flight
+        instead of waiting for them (their results would be thrown away)."""
 
     def run(self, trials: Sequence[Trial]) -> Iterable[tuple[int, dict[str, Any], float]]:
         raise NotImplementedError
@@ -292,11 +295,18 @@ class ProcessExecutor(Executor):
             import multiprocessing as mp
 
             os.environ.update(deterministic_env())
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            # Workers die with this process however it ends (kill -9 included): see lifecycle.die_with_parent.
+            # (PR_SET_PDEATHSIG fires when the *thread* that started a worker ends: the pool starts its
+            # workers in the thread that submits, the run's own.)
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                                initializer=die_with_parent, initargs=(os.getpid(),))
         return self._pool
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         if self._pool is not None:
+            if abort:
+                for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+                    proc.terminate()  # a worker holds no file of ours: its result only ever reaches us
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
@@ -354,8 +364,8 @@ class DaskExecutor(Executor):
                 f"Dask workers run another QP solver build ({', '.join(other)}; here: {mine}): their results may "
                 "differ in the last bits and are stored under this machine's trial keys (see docs/reproduce.md)")
 
-    def close(self) -> None:
-        self.client.close()
+    def close(self, abort: bool = False) -> None:
+        self.client.close()  # the trials in flight are cancelled by run(); the cluster's workers are not ours
 
     def run(self, trials: Sequence[Trial]) -> Iterable[tuple[int, dict[str, Any], float]]:
         from distributed import as_completed
