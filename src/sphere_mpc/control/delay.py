@@ -16,7 +16,6 @@ split as the fractional-delay discretisation :func:`sphere_mpc.model.linear.disc
 
 from __future__ import annotations
 
-import math
 from collections import deque
 
 import numba
@@ -24,6 +23,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..model.linear import zoh
+from .base import check_input_delay
 
 
 @numba.njit(cache=True)
@@ -150,9 +150,9 @@ class InputDelayPredictor:
         self.set_delay(delay_s)
 
     def set_delay(self, delay_s: float) -> None:
-        if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and 0.0 <= delay_s <= 5.0):
-            raise ConfigError(f"input delay must be a number in [0, 5] s, got {delay_s!r}")
-        self.delay_s = float(delay_s)
+        """In [0, :data:`~.base.MAX_INPUT_DELAY_S`] s, else ConfigError (the delay in force unchanged); the
+        buffer (``max_entries``) must hold the commands sent over it (MpcPidController sizes it so)."""
+        self.delay_s = check_input_delay(delay_s)
 
     def reset(self) -> None:
         self._ts.clear()

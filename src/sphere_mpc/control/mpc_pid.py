@@ -44,7 +44,19 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.linear import N_STATES, compose, linearize
 from ..params import Params
-from .base import NO_PREVIEW, Command, CommandMode, ControllerStats, Measurement
+from .base import (
+    MAX_INPUT_DELAY_S,
+    NO_PREVIEW,
+    Command,
+    CommandMode,
+    ControllerStats,
+    Measurement,
+    applied_torque,
+    as_reference,
+    check_input_delay,
+    measurement_problem,
+    time_problem,
+)
 from .delay import _NO_PIECES, InputDelayPredictor, SegmentPropagator, _nb_propagate
 from .disturbance import DETECT_ACTIVE, DisturbanceDetector, _nb_detect, thresholds
 from .mpc import _NO_DELTA, _NO_KR, LinearMPC, MpcResult, _nb_fixed_step, limit_blas_threads
@@ -173,7 +185,10 @@ class MpcPidController:
         hm = self.mpc.model
         self._hover_prop = SegmentPropagator(hm.A_c, hm.B_c, hm.continuous_offset())
         self.u_hover = self.mpc.u_ref.copy()
-        self.predictor = InputDelayPredictor(0.0, self.u_hover)
+        # the command buffer holds every command still in effect at the largest accepted delay (plus the
+        # predictor's 0.1 s of history and a margin), so no accepted delay outruns it
+        cap = max(256, int(math.ceil((MAX_INPUT_DELAY_S + 0.2) * params.timing.outer_rate_hz)))
+        self.predictor = InputDelayPredictor(0.0, self.u_hover, max_entries=cap)
         th = thresholds(mp.disturbance_threshold_rad_s2, mp.disturbance_threshold_z_m_s2)
         self.detector = DisturbanceDetector(th, mp.disturbance_gain, mp.disturbance_decay, enabled=self.suppression)
         v = params.vehicle
@@ -214,10 +229,9 @@ class MpcPidController:
         self._last = self._hover_command()
 
     def set_input_delay(self, delay_s: float) -> None:
-        """Command latency to the flight controller (configured or measured), seconds."""
-        if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0):
-            raise ConfigError(f"input delay must be a finite number >= 0, got {delay_s!r}")
-        self.input_delay_s = float(delay_s)
+        """Command latency to the flight controller (configured or measured), seconds; checked
+        (:func:`~.base.check_input_delay`) before anything changes."""
+        self.input_delay_s = check_input_delay(delay_s)
         lead = self.input_delay_s if self.delay_compensation else 0.0
         self.predictor.set_delay(lead)
         # rbar (Algorithm 2 line 14): row k is the reference for x_(k+1), the state one prediction step after
@@ -226,13 +240,9 @@ class MpcPidController:
                                   else NO_PREVIEW)
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
-        why = measurement.problem()
-        ref = reference if type(reference) is np.ndarray and reference.dtype == np.float64 else np.asarray(
-            reference, dtype=float)
-        n_prev = self.preview_offsets_s.size
-        if why is None and (not (ref.shape == (4,) or (n_prev and ref.shape == (n_prev, 4)))
-                            or not math.isfinite(ref.sum())):
-            why = f"reference not a finite [z, roll, pitch, yaw] now or over the preview (shape {ref.shape})"
+        why = time_problem(t_s) or measurement_problem(measurement)
+        if why is None:
+            ref, why = as_reference(reference, self.preview_offsets_s.size)
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
@@ -274,12 +284,7 @@ class MpcPidController:
             prop = self._hover_prop
         mpc = self.mpc
         detect = self.suppression and self._prev_x is not None and self._prev_t is not None and t_meas > self._prev_t
-        tau = measurement.applied_torque_nm
-        if tau is not None:
-            if type(tau) is not np.ndarray or tau.dtype != np.float64:
-                tau = np.asarray(tau, dtype=float)
-            if tau.shape != (3,) or not math.isfinite(tau.dot(tau)):
-                tau = None
+        tau = applied_torque(measurement)
         res = ur = cmd = None
         if detect:
             dpieces, dub, drow0 = self._detector_window(prop, t_meas, tau)

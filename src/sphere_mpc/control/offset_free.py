@@ -31,7 +31,17 @@ from scipy.linalg import solve_discrete_are
 
 from ..model.linear import C_OUTPUT, N_STATES, hover_model
 from ..params import Params
-from .base import Command, CommandMode, ControllerStats, Measurement
+from .base import (
+    Command,
+    CommandMode,
+    ControllerStats,
+    Measurement,
+    applied_torque,
+    as_reference,
+    check_input_delay,
+    measurement_problem,
+    time_problem,
+)
 from .mpc import LinearMPC, limit_blas_threads
 from .pid import wrap_angle
 
@@ -111,7 +121,9 @@ class OffsetFreeMpcController:
         return np.zeros(4) if self.xa is None else self.xa[N_STATES:N_STATES + 4].copy()
 
     def set_input_delay(self, delay_s: float) -> None:
-        self.input_delay_s = float(delay_s)
+        """Recorded only (no delay compensation); checked (:func:`~.base.check_input_delay`) like every
+        controller's."""
+        self.input_delay_s = check_input_delay(delay_s)
 
     def target(self, reference: np.ndarray, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(x_s, u_s)`` for the held output reference ``r`` (4,) and the disturbance ``du`` (4,)."""
@@ -128,10 +140,9 @@ class OffsetFreeMpcController:
         self.xa = pred + self.gain @ (x - self._c @ pred)
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
-        why = measurement.problem()
-        ref = np.asarray(reference, dtype=float)
-        if why is None and (ref.shape != (4,) or not np.all(np.isfinite(ref))):
-            why = f"reference not a finite [z, roll, pitch, yaw] (shape {ref.shape})"
+        why = time_problem(t_s) or measurement_problem(measurement)
+        if why is None:
+            ref, why = as_reference(reference, 0)
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
@@ -141,8 +152,8 @@ class OffsetFreeMpcController:
         x = np.array([measurement.z_m, e[0], e[1], ref[3] + wrap_angle(e[2] - ref[3]), measurement.vz_m_s,
                       *measurement.rates_rad_s])
         u_applied = self._u_prev.copy()
-        tau = measurement.applied_torque_nm
-        if tau is not None and np.all(np.isfinite(tau)):
+        tau = applied_torque(measurement)
+        if tau is not None:
             u_applied[1:] = tau
         self.observe(x, u_applied)
         x_hat, du = self.xa[:N_STATES].copy(), self.xa[N_STATES:N_STATES + 4]

@@ -18,9 +18,18 @@ import math
 import numba
 import numpy as np
 
-from ..errors import ConfigError
 from ..params import Params, PidGains
-from .base import NO_PREVIEW, Command, CommandMode, ControllerStats, Measurement
+from .base import (
+    NO_PREVIEW,
+    Command,
+    CommandMode,
+    ControllerStats,
+    Measurement,
+    as_reference,
+    check_input_delay,
+    measurement_problem,
+    time_problem,
+)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -173,24 +182,21 @@ class PidController:
 
     def set_input_delay(self, delay_s: float) -> None:
         """The plain PID does not compensate delay (the paper's baseline); with ``feedforward`` the latency
-        advances the reference it asks for."""
+        advances the reference it asks for. Checked (:func:`~.base.check_input_delay`) either way."""
+        delay_s = check_input_delay(delay_s)
         if self.feedforward:
-            if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0):
-                raise ConfigError(f"input delay must be a finite number >= 0, got {delay_s!r}")
             self.preview_offsets_s = np.array([delay_s, delay_s + self._period_s])
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
-        why = measurement.problem()
+        why = time_problem(t_s) or measurement_problem(measurement)
+        if why is None:
+            reference, why = as_reference(reference, self.preview_offsets_s.size)
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}; holding last command")
             return self._last
         ff = None
         if reference.ndim == 2:  # the preview this controller asked for: [r(t + delay), r(t + delay + period)]
-            if not self.feedforward or reference.shape != (2, 4) or not math.isfinite(reference.sum()):
-                self.stats.rejected_measurements += 1
-                self.stats.log(t_s, f"reference of shape {reference.shape} not usable; holding last command")
-                return self._last
             ff = (reference[1, 1:] - reference[0, 1:]) / self._period_s
             ff[2] = wrap_angle(float(reference[1, 3] - reference[0, 3])) / self._period_s
             reference = reference[0]
