@@ -38,6 +38,10 @@ MAX_INPUT_DELAY_S = 1.0
 #: the largest |time stamp| (s) a controller accepts (``t_s`` and ``Measurement.t_s``): 31 years of flight time;
 #: beyond it differences of time stamps overflow the nanosecond keys of the delay predictor
 MAX_TIME_S = 1e9
+#: the measured altitude (m) and vertical rate (m/s) a controller accepts, in magnitude: far beyond any flight
+#: of this vehicle; a larger value is a broken sensor (the controllers would plan from it)
+MAX_ALTITUDE_M = 1e4
+MAX_VERTICAL_RATE_M_S = 100.0
 
 
 def finite_real(x) -> float | None:
@@ -153,6 +157,8 @@ class Measurement(NamedTuple):
             return "attitude out of range"
         if abs(p) > max_rate_rad_s or abs(q) > max_rate_rad_s or abs(r) > max_rate_rad_s:
             return f"body rate above {max_rate_rad_s} rad/s"
+        if abs(self.z_m) > MAX_ALTITUDE_M or abs(self.vz_m_s) > MAX_VERTICAL_RATE_M_S:
+            return f"altitude or vertical rate beyond {MAX_ALTITUDE_M:g} m, {MAX_VERTICAL_RATE_M_S:g} m/s"
         if not 0.0 < self.voltage_v < 100.0:
             return "battery voltage out of range"
         return None
