@@ -21,8 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sphere_mpc.control import make_controller, registry
-from sphere_mpc.control.base import (MAX_INPUT_DELAY_S, MAX_TIME_S, Command, CommandMode, Measurement,
-                                     preview_offsets)
+from sphere_mpc.control.base import MAX_INPUT_DELAY_S, MAX_TIME_S, Command, CommandMode, Measurement, preview_offsets
 from sphere_mpc.control.delay import InputDelayPredictor
 from sphere_mpc.errors import ConfigError
 from sphere_mpc.params import Params

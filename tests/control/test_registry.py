@@ -34,18 +34,24 @@ def toy():
 
 
 def test_the_conformance_test_covers_a_newly_registered_controller():
-    """Run the unchanged conformance test with the toy controller registered (a pytest plugin, in a subprocess so
-    the registration does not leak into this session): its cases for the toy are collected and pass."""
+    """Run the unchanged conformance and poisoning tests with the toy controller registered (a pytest plugin, in a
+    subprocess so the registration does not leak into this session): its cases for the toy are collected and pass."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]))
     r = subprocess.run([sys.executable, "-m", "pytest", "-p", "toy_plugin", "-p", "no:cacheprovider", "-q", "-rA",
-                        "-k", toy_controller.NAME, str(HERE / "test_contract.py")],
+                        "-m", "not slow", "-k", toy_controller.NAME, str(HERE / "test_contract.py"),
+                        str(HERE / "test_poison.py")],
                        capture_output=True, text=True, timeout=300, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     passed = {line.split()[1] for line in r.stdout.splitlines() if line.startswith("PASSED ")}
     name = toy_controller.NAME
     assert passed == {f"tests/control/test_contract.py::{t}[{name}]" for t in
                       ("test_contract", "test_bad_measurement_is_rejected_and_logged",
-                       "test_switches_are_applied_or_refused", "test_preview_contract")}
+                       "test_switches_are_applied_or_refused", "test_preview_contract")} | {
+        f"tests/control/test_poison.py::{t}[{name}]" for t in
+        ("test_no_call_sequence_poisons_the_controller", "test_refused_delay_leaves_the_delay_in_force",
+         "test_largest_delay_is_accepted_and_more_refused")} | {
+        f"tests/control/test_poison.py::test_non_finite_cycle_time_is_refused_and_forgotten[{t}-{name}]"
+        for t in ("nan", "inf", "-inf")}
 
 
 def test_a_registered_controller_flies_in_simulate_and_every_command_offers_it(toy):

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from sphere_mpc.control import Command, CommandMode, ControllerStats, Measurement, registry
+from sphere_mpc.control.base import as_reference, check_input_delay, measurement_problem, time_problem
 from sphere_mpc.params import Params
 
 NAME = "toy-p-attitude"
@@ -33,12 +34,12 @@ class ToyPAttitude:
         self._last = self._hover
 
     def set_input_delay(self, delay_s: float) -> None:
-        pass
+        check_input_delay(delay_s)  # not used, but refused like every controller's
 
     def update(self, t_s: float, measurement: Measurement, reference: np.ndarray) -> Command:
-        why = measurement.problem()
-        if why is None and np.shape(reference) != (4,):  # it asks for no preview: only the reference now
-            why = f"reference of shape {np.shape(reference)}"
+        why = time_problem(t_s) or measurement_problem(measurement)
+        if why is None:  # it asks for no preview: only the reference now
+            reference, why = as_reference(reference, 0)
         if why is not None:
             self.stats.rejected_measurements += 1
             self.stats.log(t_s, f"measurement rejected: {why}")
@@ -47,7 +48,9 @@ class ToyPAttitude:
         err = np.asarray(reference[1:4], dtype=float) - measurement.euler_rad
         err[2] = math.remainder(err[2], 2 * math.pi)
         tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
-        self._last = Command(CommandMode.RATES, GAIN_PER_S * err, self.params.vehicle.hover_thrust_n / tilt)
+        lim = self.params.pid.rate_limit_rad_s
+        self._last = Command(CommandMode.RATES, np.clip(GAIN_PER_S * err, -lim, lim),
+                             self.params.vehicle.hover_thrust_n / tilt)
         return self._last
 
 
