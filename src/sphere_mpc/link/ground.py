@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..control.base import Command, CommandMode, Controller, Measurement, preview_offsets
+from ..control.base import MAX_INPUT_DELAY_S, Command, CommandMode, Controller, Measurement, preview_offsets
 from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
@@ -271,7 +271,8 @@ class GroundStation:
 
     def _update_input_delay(self) -> None:
         recent = self.stats.rtts_s[-9:]
-        delay = statistics.median(recent) / 2.0
+        # a link slower than the controllers accept (2 s round trip) is flown at the largest accepted delay
+        delay = min(statistics.median(recent) / 2.0, MAX_INPUT_DELAY_S)
         if self._input_delay_s is None or abs(delay - self._input_delay_s) > 0.5e-3:
             self._input_delay_s = delay
             self.controller.set_input_delay(delay)
