@@ -54,6 +54,7 @@ from ..errors import ConfigError, LinkError
 from ..params import Params
 from .csvlog import CsvLog
 from .security import SignatureVerifier, Verdict
+from .tlog import TlogWriter
 from .wire import (
     GCS_COMPID,
     GCS_SYSID,
@@ -161,6 +162,7 @@ class GroundStation:
         self._t0 = clock()
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
+        self._tlog: TlogWriter | None = None
         if config.log_dir is not None:
             d = Path(config.log_dir)
             self._ts_log = CsvLog(d / "fly-timeseries.csv", [
@@ -170,6 +172,7 @@ class GroundStation:
                 "solve_time_us", "rtt_ms"])
             try:
                 self._ev_log = CsvLog(d / "fly-events.csv", ["t_s", "event", "detail"])
+                self._tlog = TlogWriter(d / "fly.tlog")
             except ConfigError:
                 self.close_logs()
                 raise
@@ -191,6 +194,8 @@ class GroundStation:
     def _send(self, data: bytes) -> None:
         if self.transport.send_to(data):
             self.stats.msgs_sent += 1
+            if self._tlog is not None:
+                self._tlog.write(data)
         else:
             self.stats.send_errors += 1
 
@@ -232,6 +237,8 @@ class GroundStation:
         if msg is None:
             return
         self.stats.msgs_received += 1
+        if self._tlog is not None:
+            self._tlog.write(frame.raw)
         if self._last_seq is not None:
             self.stats.msgs_dropped += (frame.seq - self._last_seq - 1) % 256
         self._last_seq = frame.seq
@@ -515,10 +522,10 @@ class GroundStation:
                             np.array(meas_rec).reshape(-1, 3), np.array(z_rec), stop_reason)
 
     def close_logs(self) -> None:
-        for log in (self._ts_log, self._ev_log):
+        for log in (self._ts_log, self._ev_log, self._tlog):
             if log is not None:
                 log.close()
-        self._ts_log = self._ev_log = None
+        self._ts_log = self._ev_log = self._tlog = None
 
     # ---- result ----------------------------------------------------------------------------------------
     def _result(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray, z: np.ndarray,

@@ -37,6 +37,7 @@ from ..errors import ConfigError
 from ..params import Params, PidGains
 from .csvlog import CsvLog
 from .security import SignatureVerifier, Verdict
+from .tlog import TlogWriter
 from .transport import Impairment
 from .wire import (
     INJECT_COLLISION_CMD,
@@ -175,6 +176,7 @@ class SitlFlightController:
         self._injections: set[int] = set()
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
+        self._tlog: TlogWriter | None = None
         if config.log_dir is not None:
             d = Path(config.log_dir)
             self._ts_log = CsvLog(d / "sitl-timeseries.csv", [
@@ -184,6 +186,7 @@ class SitlFlightController:
                 "commands_rejected"])
             try:
                 self._ev_log = CsvLog(d / "sitl-events.csv", ["t_s", "event", "detail"])
+                self._tlog = TlogWriter(d / "sitl.tlog")
             except ConfigError:
                 self.close_logs()
                 raise
@@ -260,6 +263,8 @@ class SitlFlightController:
                 for data, peer in self.tx.pop_due(now):
                     if self.transport.send_to(data, peer):
                         self.stats.msgs_sent += 1
+                        if self._tlog is not None:
+                            self._tlog.write(data)
                     else:
                         self.stats.send_errors += 1
         except KeyboardInterrupt:
@@ -271,10 +276,10 @@ class SitlFlightController:
         return self.stats
 
     def close_logs(self) -> None:
-        for log in (self._ts_log, self._ev_log):
+        for log in (self._ts_log, self._ev_log, self._tlog):
             if log is not None:
                 log.close()
-        self._ts_log = self._ev_log = None
+        self._ts_log = self._ev_log = self._tlog = None
 
     # ---- receiving -------------------------------------------------------------------------------------
     def _receive(self, now: float, readable: bool) -> None:
@@ -335,6 +340,8 @@ class SitlFlightController:
         if msg is None:
             return
         self.stats.msgs_received += 1
+        if self._tlog is not None:
+            self._tlog.write(frame.raw)
         kind = msg.get_type()
         if self.verifier is not None:
             verdict = self.verifier.check(frame)
@@ -389,8 +396,7 @@ class SitlFlightController:
                 self.event(now, "FAILSAFE exit", "commands resumed", severity=mavlink2.MAV_SEVERITY_NOTICE)
             else:
                 self.event(now, "ACTIVE", "ground station in control", severity=mavlink2.MAV_SEVERITY_INFO)
-            self.mode = SitlMode.ACTIVE
-            self.mode_since_s = now
+            self._set_mode(now, SitlMode.ACTIVE)
         self.sim.apply_command(cmd)
 
     def _on_command_long(self, msg, peer: Any, now: float) -> None:
@@ -480,8 +486,7 @@ class SitlFlightController:
             return
         silent = now - self.last_command_s
         if silent > self.cfg.failsafe_timeout_s:
-            self.mode = SitlMode.FAILSAFE
-            self.mode_since_s = now
+            self._set_mode(now, SitlMode.FAILSAFE)
             self.stats.failsafe_entries += 1
             self.failsafe_entry_times_s.append(now)
             m = self.sim.measurement()
@@ -491,6 +496,13 @@ class SitlFlightController:
             self.event(now, "FAILSAFE entry", f"no valid command for {silent * 1000:.0f} ms: level and hold",
                        severity=mavlink2.MAV_SEVERITY_CRITICAL)
             self._fly_hold(now)
+
+    def _set_mode(self, now: float, mode: SitlMode) -> None:
+        """Change mode and announce it with a HEARTBEAT at once (as flight stacks do), not at the next 1 Hz
+        beat: a ground station sees CRITICAL within the link latency of the failsafe, not up to 1 s later."""
+        self.mode = mode
+        self.mode_since_s = now
+        self._broadcast(now, self.encoder.heartbeat(True, MODE_STATUS[mode]))
 
     def hold_command(self, m: Measurement, z_ref_m: float) -> Command:
         k, lim = self.cfg.level_gain_per_s, self.cfg.level_rate_limit_rad_s
