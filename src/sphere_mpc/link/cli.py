@@ -55,6 +55,9 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
                         help="inject this probability of losing each frame, both directions")
     parser.add_argument("--seed", type=int, default=0, help="seed of sensor noise and injected loss")
     parser.add_argument("--key", metavar="FILE", help="32-byte MAVLink 2 signing key: reject unsigned packets")
+    parser.add_argument("--signing-state", metavar="FILE",
+                        help="with --key: keep the replay protection's timestamps here across restarts "
+                             "(default: KEY.signing-state.json beside the key file)")
     parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
     parser.add_argument("--failsafe-timeout-s", type=_finite_number, default=0.5,
                         help="no valid command for this long -> level and hold (default 0.5 s)")
@@ -62,7 +65,8 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
                         help="descend at this rate in failsafe (default 0: hold altitude)")
     parser.add_argument("--duration-s", type=_finite_number, default=None,
                         help="stop after this long (default: run until Ctrl-C / SIGTERM)")
-    parser.add_argument("--log", metavar="DIR", help="write sitl-timeseries.csv and sitl-events.csv here")
+    parser.add_argument("--log", metavar="DIR",
+                        help="write sitl-timeseries.csv, sitl-events.csv and sitl.tlog (MAVLink log) here")
     parser.add_argument("--json", action="store_true", help="print the report as JSON on exit")
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")
     parser.add_argument("--no-preview", action="store_true",
@@ -72,7 +76,7 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build_sitl(args: argparse.Namespace):
     """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
-    from .security import load_key
+    from .security import default_signing_state_path, load_key
     from .sitl import SitlConfig, SitlFlightController
     from .transport import SerialTransport, UdpTransport, parse_host_port
 
@@ -92,10 +96,14 @@ def build_sitl(args: argparse.Namespace):
         raise ConfigError(f"--duration-s must be > 0 (omit it to run until Ctrl-C), got {args.duration_s:g}")
     params = load_params_reporting_warnings(args.params)
     key = load_key(args.key) if args.key else None
+    if args.signing_state and not key:
+        raise ConfigError("--signing-state needs --key")
+    state_path = (Path(args.signing_state) if args.signing_state else default_signing_state_path(args.key)
+                  ) if key else None
     cfg = SitlConfig(params=params, key=key, latency_s=args.latency_ms / 1000.0, loss_probability=args.loss,
                      seed=args.seed, failsafe_timeout_s=args.failsafe_timeout_s,
                      failsafe_descent_m_s=args.failsafe_descent_m_s,
-                     log_dir=Path(args.log) if args.log else None)
+                     log_dir=Path(args.log) if args.log else None, signing_state_path=state_path)
     if args.udp is not None:
         host, port = parse_host_port(args.udp, "--udp")
         transport = UdpTransport((host, port), allow_remote=args.allow_remote)
@@ -160,7 +168,8 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the tracking scenario's targets")
     parser.add_argument("--key", metavar="FILE", help="32-byte MAVLink 2 signing key")
     parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
-    parser.add_argument("--log", metavar="DIR", help="write fly-timeseries.csv and fly-events.csv here")
+    parser.add_argument("--log", metavar="DIR",
+                        help="write fly-timeseries.csv, fly-events.csv and fly.tlog (MAVLink log) here")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--connect-timeout-s", type=_finite_number, default=5.0)
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback UDP address")

@@ -36,7 +36,7 @@ from ..control.base import Command, CommandMode, Measurement
 from ..errors import ConfigError
 from ..params import Params, PidGains
 from .csvlog import CsvLog
-from .security import SignatureVerifier, Verdict
+from .security import LEASE, SignatureVerifier, Verdict, load_signing_state, save_signing_state
 from .tlog import TlogWriter
 from .transport import Impairment
 from .wire import (
@@ -91,6 +91,7 @@ class SitlConfig:
     peer_timeout_s: float = 5.0
     serial_idle_flush_s: float = 0.02  # an incomplete frame older than this on a quiet line is dropped
     log_dir: Path | None = None
+    signing_state_path: Path | None = None  # with a key: replay protection kept across restarts
 
 
 @dataclass
@@ -154,6 +155,12 @@ class SitlFlightController:
         self._torque_scale = torque_scale_nm(self.params.vehicle)
         self.decoder = Decoder()
         self.verifier = SignatureVerifier(config.key) if config.key is not None else None
+        self._state_path = config.signing_state_path if self.verifier is not None else None
+        if self._state_path is not None:
+            state = load_signing_state(self._state_path)
+            if state is not None:
+                self.verifier.restore(state)
+            save_signing_state(self._state_path, self.verifier, LEASE)  # unwritable: refused before the flight
         self.rx = Impairment(config.latency_s, config.loss_probability, seed=config.seed * 2 + 1)
         self.tx = Impairment(config.latency_s, config.loss_probability, seed=config.seed * 2 + 2)
         self.parser_stats = ParserStats()
@@ -259,6 +266,8 @@ class SitlFlightController:
                 if now >= next_hb:
                     self._broadcast(now, self.encoder.heartbeat(True, MODE_STATUS[self.mode]))
                     self._expire_peers(now)
+                    if self._state_path is not None:
+                        save_signing_state(self._state_path, self.verifier, LEASE)
                     next_hb = _next_deadline(next_hb, hb_period, now)
                 for data, peer in self.tx.pop_due(now):
                     if self.transport.send_to(data, peer):
@@ -271,6 +280,8 @@ class SitlFlightController:
             self.event(self.now_s(), "SITL interrupted", notify=False)
         finally:
             self.stats.injected_losses = self.rx.dropped + self.tx.dropped
+            if self._state_path is not None:
+                save_signing_state(self._state_path, self.verifier)  # clean end: the exact timestamps
             self.event(self.now_s(), "SITL stopped", notify=False)
             self.close_logs()
         return self.stats
