@@ -241,11 +241,19 @@ def run_fly(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             _eprint(prog, "interrupted before the flight started")
             return 1
+        view = None
+        if not args.json and sys.stdout.isatty():  # a live view for a person; --json output stays as it was
+            from .liveview import LiveView
+
+            view = LiveView(lambda: gs.snapshot).start()
         try:
             result = gs.fly()
         except LinkError as exc:
             _eprint(prog, f"error: {exc}")
             return 1
+        finally:
+            if view is not None:
+                view.stop()
     finally:
         gs.close_logs()
         gs.transport.close()

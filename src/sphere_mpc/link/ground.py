@@ -53,6 +53,7 @@ from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
 from .csvlog import CsvLog
+from .liveview import Snapshot
 from .security import SignatureVerifier, Verdict
 from .tlog import TlogWriter
 from .wire import (
@@ -160,6 +161,7 @@ class GroundStation:
         self.injection_result: int | None = None  # COMMAND_ACK of the SITL's collision injection
         self._stop = False
         self._t0 = clock()
+        self.snapshot: Snapshot | None = None  # the latest cycle, for the live view (read from another thread)
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
         self._tlog: TlogWriter | None = None
@@ -496,6 +498,7 @@ class GroundStation:
                     meas_rec.append(raw.euler_rad)
                     z_rec.append(raw.z_m)
                     self.stats.voltages_v.append(raw.voltage_v)
+                    self._publish(t_flight, ref, raw, link_state)
                 if self._ts_log is not None:
                     r = raw
                     vals = ([*r.euler_rad, *r.rates_rad_s, r.z_m, r.vz_m_s, r.voltage_v] if r is not None
@@ -520,6 +523,14 @@ class GroundStation:
         self._flight_wall_s = max(self.clock() - t_start, 0.0)
         return self._result(np.array(t_rec), np.array(ref_rec).reshape(-1, 4),
                             np.array(meas_rec).reshape(-1, 3), np.array(z_rec), stop_reason)
+
+    def _publish(self, t_flight: float, ref: np.ndarray, raw: Measurement, state: TelemetryState) -> None:
+        s = self.stats
+        expected = s.msgs_received + s.msgs_dropped
+        self.snapshot = Snapshot(
+            t_flight, self.cfg.scenario.duration_s, tuple(math.degrees(float(v)) for v in ref[1:4]),
+            tuple(math.degrees(float(v)) for v in raw.euler_rad), s.rtts_s[-1] * 1000.0 if s.rtts_s else math.nan,
+            s.msgs_dropped / expected if expected else 0.0, s.deadline_misses, s.cycles, state, self.vehicle_status)
 
     def close_logs(self) -> None:
         for log in (self._ts_log, self._ev_log, self._tlog):
