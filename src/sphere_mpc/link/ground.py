@@ -53,7 +53,9 @@ from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
 from .csvlog import CsvLog
+from .liveview import Snapshot
 from .security import SignatureVerifier, Verdict
+from .tlog import TlogWriter
 from .wire import (
     GCS_COMPID,
     GCS_SYSID,
@@ -159,8 +161,10 @@ class GroundStation:
         self.injection_result: int | None = None  # COMMAND_ACK of the SITL's collision injection
         self._stop = False
         self._t0 = clock()
+        self.snapshot: Snapshot | None = None  # the latest cycle, for the live view (read from another thread)
         self._ts_log: CsvLog | None = None
         self._ev_log: CsvLog | None = None
+        self._tlog: TlogWriter | None = None
         if config.log_dir is not None:
             d = Path(config.log_dir)
             self._ts_log = CsvLog(d / "fly-timeseries.csv", [
@@ -170,6 +174,7 @@ class GroundStation:
                 "solve_time_us", "rtt_ms"])
             try:
                 self._ev_log = CsvLog(d / "fly-events.csv", ["t_s", "event", "detail"])
+                self._tlog = TlogWriter(d / "fly.tlog")
             except ConfigError:
                 self.close_logs()
                 raise
@@ -191,6 +196,8 @@ class GroundStation:
     def _send(self, data: bytes) -> None:
         if self.transport.send_to(data):
             self.stats.msgs_sent += 1
+            if self._tlog is not None:
+                self._tlog.write(data)
         else:
             self.stats.send_errors += 1
 
@@ -232,6 +239,8 @@ class GroundStation:
         if msg is None:
             return
         self.stats.msgs_received += 1
+        if self._tlog is not None:
+            self._tlog.write(frame.raw)
         if self._last_seq is not None:
             self.stats.msgs_dropped += (frame.seq - self._last_seq - 1) % 256
         self._last_seq = frame.seq
@@ -490,6 +499,7 @@ class GroundStation:
                     meas_rec.append(raw.euler_rad)
                     z_rec.append(raw.z_m)
                     self.stats.voltages_v.append(raw.voltage_v)
+                    self._publish(t_flight, ref, raw, link_state)
                 if self._ts_log is not None:
                     r = raw
                     vals = ([*r.euler_rad, *r.rates_rad_s, r.z_m, r.vz_m_s, r.voltage_v] if r is not None
@@ -515,11 +525,19 @@ class GroundStation:
         return self._result(np.array(t_rec), np.array(ref_rec).reshape(-1, 4),
                             np.array(meas_rec).reshape(-1, 3), np.array(z_rec), stop_reason)
 
+    def _publish(self, t_flight: float, ref: np.ndarray, raw: Measurement, state: TelemetryState) -> None:
+        s = self.stats
+        expected = s.msgs_received + s.msgs_dropped
+        self.snapshot = Snapshot(
+            t_flight, self.cfg.scenario.duration_s, tuple(math.degrees(float(v)) for v in ref[1:4]),
+            tuple(math.degrees(float(v)) for v in raw.euler_rad), s.rtts_s[-1] * 1000.0 if s.rtts_s else math.nan,
+            s.msgs_dropped / expected if expected else 0.0, s.deadline_misses, s.cycles, state, self.vehicle_status)
+
     def close_logs(self) -> None:
-        for log in (self._ts_log, self._ev_log):
+        for log in (self._ts_log, self._ev_log, self._tlog):
             if log is not None:
                 log.close()
-        self._ts_log = self._ev_log = None
+        self._ts_log = self._ev_log = self._tlog = None
 
     # ---- result ----------------------------------------------------------------------------------------
     def _result(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray, z: np.ndarray,
