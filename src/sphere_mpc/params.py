@@ -30,8 +30,15 @@ from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
 from .errors import ConfigError, PhysicsWarning
+from .ranges import check_ranges, ranged
 
 GRAVITY_M_S2 = 9.80665
+# The condensed QP has 4 N variables and a dense (4 N)^2 Hessian plus (8 N x 4 N) prediction matrices; 500 steps
+# keep them near 100 MB and a solve within seconds (100 000 asked for 74.5 GiB).
+MAX_HORIZON = 500
+# Cost weights enter squared and multiplied (W^T W, Hessians): 1e8 keeps every product far from overflow and the
+# QP's condition number within what double precision can solve.
+MAX_WEIGHT = 1e8
 
 
 def _positive(name: str, value: float) -> None:
@@ -53,33 +60,34 @@ def _finite(name: str, value: float) -> None:
 class VehicleParams:
     """Rigid body, rotors and aerodynamics (paper Table II plus what it leaves out)."""
 
-    mass_kg: float = 1.277  # Table II
-    arm_length_m: float = 0.110  # Table II, d
-    thrust_coeff_n_s2: float = 1.5784e-6  # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
-    drag_torque_coeff_nm_s2: float = 1.4280e-8  # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
-    rotor_thrust_min_n: float = 0.0  # Table II (u_min, u_max), read per rotor (DESIGN.md)
-    rotor_thrust_max_n: float = 9.5
+    mass_kg: float = ranged(1.277, 0.01, 1000.0, "kg")  # Table II
+    arm_length_m: float = ranged(0.110, 0.01, 10.0, "m")  # Table II, d
+    thrust_coeff_n_s2: float = ranged(1.5784e-6, 1e-10, 1e-2, "N/(rad/s)^2")  # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
+    drag_torque_coeff_nm_s2: float = ranged(1.4280e-8, 1e-12, 1e-3, "N m/(rad/s)^2")  # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
+    rotor_thrust_min_n: float = ranged(0.0, 0.0, 1e4, "N")  # Table II (u_min, u_max), read per rotor (DESIGN.md)
+    rotor_thrust_max_n: float = ranged(9.5, 0.01, 1e4, "N")
     # Table II prints J_x = 8.810e-2; the corrected set uses J_x = J_y (see module docstring).
-    inertia_kg_m2: tuple[float, float, float] = (2.203e-2, 2.203e-2, 4.227e-2)
+    inertia_kg_m2: tuple[float, float, float] = ranged((2.203e-2, 2.203e-2, 4.227e-2), 1e-6, 1e3, "kg m^2")
     # Not in the paper. A 6-inch, ~6 g propeller as a slender rod (m L^2 / 12 = 1.2e-5) plus a motor bell
     # (~1e-6): J_r ~ 1.3e-5 kg m^2.
-    rotor_inertia_kg_m2: float = 1.3e-5
+    rotor_inertia_kg_m2: float = ranged(1.3e-5, 0.0, 1.0, "kg m^2")
     # Not in the paper. First-order lag of a brushless motor with a 6-inch prop; identified values for this
     # class are 15-50 ms (e.g. Bangura & Mahony 2012; RotorPy's Crazyflie uses 50 ms for a tiny rotor).
-    motor_time_constant_s: float = 0.020
+    motor_time_constant_s: float = ranged(0.020, 1e-3, 2.0, "s")
     # Not in the paper ("+50 % drag" in Table IV scales these). A ~0.4 m lattice sphere: 0.5 rho Cd A with
     # Cd ~ 0.3, A ~ 0.126 m^2 gives 0.023 N s^2/m^2; a linear term for rotor-induced drag (blade flapping).
-    drag_linear_n_s_m: float = 0.10
-    drag_quadratic_n_s2_m2: float = 0.023
+    drag_linear_n_s_m: float = ranged(0.10, 0.0, 100.0, "N s/m")
+    drag_quadratic_n_s2_m2: float = ranged(0.023, 0.0, 100.0, "N s^2/m^2")
     # Rotational damping (rotor inflow asymmetry and cage); small, but scaled by Table IV like the above.
-    rot_drag_linear_nm_s: float = 2.0e-3
-    rot_drag_quadratic_nm_s2: float = 2.0e-4
+    rot_drag_linear_nm_s: float = ranged(2.0e-3, 0.0, 10.0, "N m s")
+    rot_drag_quadratic_nm_s2: float = ranged(2.0e-4, 0.0, 10.0, "N m s^2")
     # Not in the paper. The cage's centre of pressure sits above the centre of mass (battery and FC hang
     # low); translational drag then acts through this lever arm (body +z) and couples speed into attitude.
-    drag_center_offset_m: float = 0.02
-    gravity_m_s2: float = GRAVITY_M_S2
+    drag_center_offset_m: float = ranged(0.02, -1.0, 1.0, "m")
+    gravity_m_s2: float = ranged(GRAVITY_M_S2, 0.1, 100.0, "m/s^2")
 
     def __post_init__(self) -> None:
+        check_ranges(self, "vehicle")
         for name in ("mass_kg", "arm_length_m", "thrust_coeff_n_s2", "drag_torque_coeff_nm_s2",
                      "rotor_thrust_max_n", "motor_time_constant_s", "gravity_m_s2"):
             _positive(f"vehicle.{name}", getattr(self, name))
@@ -139,21 +147,23 @@ class BatteryParams:
     speeds; 2.2 Ah and 12 mOhm/cell are typical for a 1.3 kg quadrotor's pack.
     """
 
-    cells: int = 3
-    capacity_ah: float = 2.2
-    r0_ohm: float = 0.015  # 5 mOhm per cell: a 2.2 Ah 60C pack (max power E^2 / 4 R0 ~ 2.5 kW)
-    r1_ohm: float = 0.010
-    c1_farad: float = 2000.0  # R1 C1 = 30 s polarisation time constant
-    soc_initial: float = 0.95
+    cells: int = ranged(3, 1, 24, "cells", integer=True)
+    capacity_ah: float = ranged(2.2, 0.01, 1000.0, "Ah")
+    r0_ohm: float = ranged(0.015, 0.0, 10.0, "ohm")  # 5 mOhm per cell: a 2.2 Ah 60C pack (max power E^2 / 4 R0 ~ 2.5 kW)
+    r1_ohm: float = ranged(0.010, 0.0, 10.0, "ohm")
+    c1_farad: float = ranged(2000.0, 1e-3, 1e7, "F")  # R1 C1 = 30 s polarisation time constant
+    soc_initial: float = ranged(0.95, 0.0, 1.0)
     # Electrical -> shaft power efficiency of motor + ESC: current = shaft power / (efficiency * V).
-    efficiency: float = 0.70
+    efficiency: float = ranged(0.70, 0.01, 1.0)
     # Per-cell open-circuit voltage against state of charge (typical LiPo discharge curve).
-    ocv_soc: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
-    ocv_cell_v: tuple[float, ...] = (3.27, 3.61, 3.69, 3.73, 3.77, 3.79, 3.82, 3.87, 3.92, 4.00, 4.08, 4.20)
+    ocv_soc: tuple[float, ...] = ranged((0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0), 0.0, 1.0)
+    ocv_cell_v: tuple[float, ...] = ranged((3.27, 3.61, 3.69, 3.73, 3.77, 3.79, 3.82, 3.87, 3.92, 4.00, 4.08, 4.20),
+                                         0.5, 5.0, "V")
     # An ideal battery holds its open-circuit voltage at soc_initial forever (for tests and ablations).
     ideal: bool = False
 
     def __post_init__(self) -> None:
+        check_ranges(self, "battery")
         if not isinstance(self.cells, int) or self.cells < 1:
             raise ConfigError(f"battery.cells must be an integer >= 1, got {self.cells!r}")
         for name in ("capacity_ah", "c1_farad", "efficiency"):
@@ -182,16 +192,17 @@ class EscParams:
     Duty is in per mille of the ESC's full range (0..1000); eq. 12 gives 720 at hover on a 3S pack.
     """
 
-    intercept: float = 1065.1  # Table I
-    coeff_rotor_speed: float = 0.098375  # Table I, per rad/s
-    coeff_voltage: float = -41.317  # Table I, per volt
-    duty_min: float = 0.0
-    duty_max: float = 1000.0
+    intercept: float = ranged(1065.1, -1e5, 1e5, "per mille")  # Table I
+    coeff_rotor_speed: float = ranged(0.098375, 1e-6, 100.0, "per mille/(rad/s)")  # Table I, per rad/s
+    coeff_voltage: float = ranged(-41.317, -1e4, 1e4, "per mille/V")  # Table I, per volt
+    duty_min: float = ranged(0.0, -1e4, 1e4, "per mille")
+    duty_max: float = ranged(1000.0, -1e4, 1e4, "per mille")
     # Without voltage compensation the flight controller assumes this voltage (the one it was tuned at:
     # the loaded pack at hover at the start of a flight: 12.14 V with the default battery).
-    calibration_voltage_v: float = 12.1
+    calibration_voltage_v: float = ranged(12.1, 0.1, 200.0, "V")
 
     def __post_init__(self) -> None:
+        check_ranges(self, "esc")
         _finite("esc.intercept", self.intercept)
         _positive("esc.coeff_rotor_speed", self.coeff_rotor_speed)
         _finite("esc.coeff_voltage", self.coeff_voltage)
@@ -206,16 +217,17 @@ class EscParams:
 class SensorParams:
     """IMU and the flight controller's measurements (noise as 1-sigma per sample)."""
 
-    gyro_noise_rad_s: float = 2.0e-3  # MPU-6000 class, 400 Hz, with vibration
-    gyro_bias_rad_s: float = 2.0e-3  # residual after start-up calibration: 1-sigma of a constant bias
-    attitude_noise_rad: float = 1.5e-3  # attitude estimate of the flight controller
-    altitude_noise_m: float = 0.01
-    vertical_rate_noise_m_s: float = 0.02
-    voltage_noise_v: float = 0.02
-    filter_time_constant_s: float = 0.010  # paper section III: 10 ms low-pass before the PID
+    gyro_noise_rad_s: float = ranged(2.0e-3, 0.0, 1.0, "rad/s")  # MPU-6000 class, 400 Hz, with vibration
+    gyro_bias_rad_s: float = ranged(2.0e-3, 0.0, 1.0, "rad/s")  # residual after start-up calibration: 1-sigma of a constant bias
+    attitude_noise_rad: float = ranged(1.5e-3, 0.0, 1.0, "rad")  # attitude estimate of the flight controller
+    altitude_noise_m: float = ranged(0.01, 0.0, 10.0, "m")
+    vertical_rate_noise_m_s: float = ranged(0.02, 0.0, 10.0, "m/s")
+    voltage_noise_v: float = ranged(0.02, 0.0, 10.0, "V")
+    filter_time_constant_s: float = ranged(0.010, 0.0, 1.0, "s")  # paper section III: 10 ms low-pass before the PID
     noise: bool = True
 
     def __post_init__(self) -> None:
+        check_ranges(self, "sensors")
         for f in fields(self):
             if f.name != "noise":
                 _non_negative(f"sensors.{f.name}", getattr(self, f.name))
@@ -225,12 +237,13 @@ class SensorParams:
 class TimingParams:
     """Loop rates (paper section III). The scheduler runs on the least common multiple of all rates."""
 
-    plant_rate_hz: int = 1000
-    imu_rate_hz: int = 400
-    inner_rate_hz: int = 200
-    outer_rate_hz: int = 100
+    plant_rate_hz: int = ranged(1000, 1, 1_000_000, "Hz", integer=True)
+    imu_rate_hz: int = ranged(400, 1, 1_000_000, "Hz", integer=True)
+    inner_rate_hz: int = ranged(200, 1, 1_000_000, "Hz", integer=True)
+    outer_rate_hz: int = ranged(100, 1, 1_000_000, "Hz", integer=True)
 
     def __post_init__(self) -> None:
+        check_ranges(self, "timing")
         for f in fields(self):
             v = getattr(self, f.name)
             if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
@@ -247,11 +260,12 @@ class TimingParams:
 class PidGains:
     """Discrete per-sample PID gains: u = kp e + ki sum(e) + kd (e_k - e_{k-1}) (DESIGN.md reading)."""
 
-    kp: float
-    ki: float
-    kd: float
+    kp: float = ranged(lo=0.0, hi=1e6, unit="per sample")
+    ki: float = ranged(lo=0.0, hi=1e6, unit="per sample")
+    kd: float = ranged(lo=0.0, hi=1e6, unit="per sample")
 
     def __post_init__(self) -> None:
+        check_ranges(self, "gain")
         for name in ("kp", "ki", "kd"):
             _non_negative(f"gain {name}", getattr(self, name))
 
@@ -276,22 +290,23 @@ class PidParams:
     # Table III, MPC-PID inner rate loop.
     mpc_rate_gains: tuple[PidGains, PidGains, PidGains] = _axis_gains((2500, 1, 4000), (2000, 5, 3500),
                                                                       (3500, 3, 100))
-    rate_limit_rad_s: float = 4.0  # output limit of the angle loop (about 230 deg/s)
-    angle_integral_limit: float = 0.5  # anti-windup clamp on ki * sum(e), rad/s
-    rate_integral_limit_nm: float = 0.2  # anti-windup clamp on the rate loop's integral term, N m
+    rate_limit_rad_s: float = ranged(4.0, 1e-3, 100.0, "rad/s")  # output limit of the angle loop (about 230 deg/s)
+    angle_integral_limit: float = ranged(0.5, 0.0, 100.0, "rad/s")  # anti-windup clamp on ki * sum(e), rad/s
+    rate_integral_limit_nm: float = ranged(0.2, 0.0, 1e3, "N m")  # anti-windup clamp on the rate loop's integral term, N m
     # Rate-loop output limits (roll, pitch, yaw) N m: half the differential a hover-trimmed pair can give
     # (roll/pitch: d * F_max / 2 = 0.52 N m; yaw is ~10x weaker per rotor: C_M / C_T * 4 * F_hover / 2).
-    rate_output_limit_nm: tuple[float, float, float] = (0.5, 0.5, 0.05)
-    derivative_filter_hz: float = 40.0  # first-order low-pass on the D term (0 disables)
+    rate_output_limit_nm: tuple[float, float, float] = ranged((0.5, 0.5, 0.05), 1e-6, 1e3, "N m")
+    derivative_filter_hz: float = ranged(40.0, 0.0, 1e5, "Hz")  # first-order low-pass on the D term (0 disables)
     derivative_on_measurement: bool = True  # no derivative kick on setpoint steps
     # Altitude hold (not in the paper; SI gains): thrust = m g + kp e + ki int(e) - kd z_dot, tilt-compensated.
-    altitude_kp_n_m: float = 11.5
-    altitude_ki_n_m_s: float = 3.0
-    altitude_kd_n_s_m: float = 7.7
-    altitude_integral_limit_n: float = 4.0
+    altitude_kp_n_m: float = ranged(11.5, 0.0, 1e5, "N/m")
+    altitude_ki_n_m_s: float = ranged(3.0, 0.0, 1e5, "N/(m s)")
+    altitude_kd_n_s_m: float = ranged(7.7, 0.0, 1e5, "N s/m")
+    altitude_integral_limit_n: float = ranged(4.0, 0.0, 1e4, "N")
     tilt_compensation: bool = True
 
     def __post_init__(self) -> None:
+        check_ranges(self, "pid")
         for name in ("rate_limit_rad_s",):
             _positive(f"pid.{name}", getattr(self, name))
         for name in ("angle_integral_limit", "rate_integral_limit_nm", "derivative_filter_hz", "altitude_kp_n_m",
@@ -309,13 +324,13 @@ class PidParams:
 class MpcParams:
     """Condensed MPC (Algorithm 1, Table III "MPC-PID") and its mechanisms (Algorithm 2, eq. 8-13)."""
 
-    horizon: int = 20  # Table III N
-    step_s: float = 0.020  # Table III dt: prediction step (the MPC is re-solved at the outer rate)
-    wq: tuple[float, float, float, float] = (90.0, 2.0, 2.0, 2.0)  # Table III W_q on [z, phi, theta, psi]
-    wr: tuple[float, float, float, float] = (5.0, 0.5, 0.5, 0.5)  # Table III W_r on [T, tau_x, tau_y, tau_z]
+    horizon: int = ranged(20, 1, MAX_HORIZON, "steps", integer=True)  # Table III N
+    step_s: float = ranged(0.020, 1e-4, 1.0, "s")  # Table III dt: prediction step (the MPC is re-solved at the outer rate)
+    wq: tuple[float, float, float, float] = ranged((90.0, 2.0, 2.0, 2.0), 0.0, MAX_WEIGHT)  # Table III W_q on [z, phi, theta, psi]
+    wr: tuple[float, float, float, float] = ranged((5.0, 0.5, 0.5, 0.5), 0.0, MAX_WEIGHT)  # Table III W_r on [T, tau_x, tau_y, tau_z]
     terminal_cost: bool = False
-    angle_limit_rad: float | None = None
-    rate_limit_rad_s: float | None = None
+    angle_limit_rad: float | None = ranged(None, 1e-3, math.pi / 2, "rad")
+    rate_limit_rad_s: float | None = ranged(None, 1e-3, 100.0, "rad/s")
     delay_compensation: bool = True
     suppression: bool = True  # Algorithm 2 disturbance suppression
     relinearize: bool = False  # Algorithm 2 line 5 re-linearises every cycle
@@ -323,21 +338,22 @@ class MpcParams:
     # Th (Algorithm 2): |measured - predicted| / cycle above which a channel's estimate is replaced, as an
     # unexplained acceleration. Default: 4 standard deviations of the residual in undisturbed seeded flight with
     # sensor noise on (experiments/threshold.py recomputes it; the numbers are in docs/paper-notes.md).
-    disturbance_threshold_rad_s2: float = 12.8  # body-rate channels p, q, r
-    disturbance_threshold_z_m_s2: float = 3.15  # z-rate channel
-    disturbance_gain: float = 0.1  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
-    disturbance_decay: float = 0.8  # per-cycle decay of the held estimate once below Th
+    disturbance_threshold_rad_s2: float = ranged(12.8, 0.0, 1e6, "rad/s^2")  # body-rate channels p, q, r
+    disturbance_threshold_z_m_s2: float = ranged(3.15, 0.0, 1e6, "m/s^2")  # z-rate channel
+    disturbance_gain: float = ranged(0.1, 0.0, 1.0)  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
+    disturbance_decay: float = ranged(0.8, 0.0, 1.0, hi_open=True)  # per-cycle decay of the held estimate once below Th
     # eq. 13 Tm: desired body rate = the rate the MPC plan reaches this many prediction steps ahead. Two steps
     # (40 ms) cover the lag between a rate set-point and the body rate (rate loop ~20 ms + 10 ms filter + the
     # 5 ms inner period). Chosen after one step (DESIGN.md's first reading) gave 1.5 deg overshoot on the
     # 30 deg step; the reproduce report shows both (docs/paper-notes.md).
-    lookahead_steps: int = 2
+    lookahead_steps: int = ranged(2, 1, MAX_HORIZON, "steps", integer=True)
     # Wall-clock deadline of one MPC step; slower counts as a time-out (fallback). None: no deadline, the
     # default, because computation time is not part of a simulation (results must not depend on machine
     # load); `sphere-mpc fly` sets 80 % of the outer period unless a params file gives a value.
-    max_solve_time_s: float | None = None
+    max_solve_time_s: float | None = ranged(None, 1e-6, 10.0, "s")
 
     def __post_init__(self) -> None:
+        check_ranges(self, "mpc")
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise ConfigError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
         _positive("mpc.step_s", self.step_s)
@@ -447,7 +463,10 @@ def _coerce(key: str, hint: Any, value: Any, current: Any) -> Any:
                 if not (isinstance(v, list) and len(v) == 3):
                     raise ConfigError(f"{key} entries must be [kp, ki, kd] (Table III scale, x1000)")
                 kp, ki, kd = (_coerce(key, float, x, None) for x in v)
-                out.append(PidGains.from_table(kp, ki, kd))
+                try:
+                    out.append(PidGains.from_table(kp, ki, kd))
+                except ConfigError as exc:  # name the table entry, not the bare gain
+                    raise ConfigError(f"{key}[{len(out)}] (Table III scale, x1000): {exc}") from None
             else:
                 out.append(_coerce(key, a, v, c))
         return tuple(out)

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ..errors import ConfigError
-from .vehicle import Disturbance, Wind
+from ..ranges import check_ranges, ranged
+from .vehicle import MAX_TIME_S, Disturbance, Wind
 
 KINDS = ("hover", "step", "tracking", "disturbance")
 AXES = ("roll", "pitch", "yaw")
@@ -45,15 +46,16 @@ class Segment:
     """
 
     kind: str
-    duration_s: float
-    angle_deg: float = 0.0
-    amplitude_deg: float = 0.0
-    frequency_hz: float = 0.0
-    phase_deg: float = 0.0
+    duration_s: float = ranged(lo=0.0, hi=MAX_TIME_S, unit="s", lo_open=True)
+    angle_deg: float = ranged(0.0, -_MAX_ANGLE_DEG, _MAX_ANGLE_DEG, "deg")
+    amplitude_deg: float = ranged(0.0, -_MAX_ANGLE_DEG, _MAX_ANGLE_DEG, "deg")
+    frequency_hz: float = ranged(0.0, 0.0, 1000.0, "Hz")  # far above any attitude loop's bandwidth
+    phase_deg: float = ranged(0.0, -3600.0, 3600.0, "deg")
 
     def __post_init__(self) -> None:
         if self.kind not in SEGMENT_KINDS:
             raise ConfigError(f"unknown reference segment kind '{self.kind}' (known: {', '.join(SEGMENT_KINDS)})")
+        check_ranges(self, "reference segment")
         for name in ("duration_s", "angle_deg", "amplitude_deg", "frequency_hz", "phase_deg"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -82,8 +84,8 @@ class Reference:
     or the whole sequence repeats (``repeat``)."""
 
     segments: tuple[Segment, ...] = ()
-    t_s: tuple[float, ...] = ()
-    angle_deg: tuple[float, ...] = ()
+    t_s: tuple[float, ...] = ranged((), 0.0, MAX_TIME_S, "s")
+    angle_deg: tuple[float, ...] = ranged((), -_MAX_ANGLE_DEG, _MAX_ANGLE_DEG, "deg")
     repeat: bool = False
 
     def __post_init__(self) -> None:
@@ -91,6 +93,7 @@ class Reference:
             raise ConfigError("scenario reference needs either segments or samples (t_s and angle_deg), not both")
         if not isinstance(self.repeat, bool):
             raise ConfigError(f"scenario reference repeat must be true or false, got {self.repeat!r}")
+        check_ranges(self, "scenario reference")
         if self.segments:
             self._compile_segments()
             return
@@ -207,23 +210,23 @@ FIXED_TRACKING_PROFILE = Reference(segments=(
 class Scenario:
     kind: str = "step"
     axis: str = "roll"
-    angle_deg: float = 30.0
-    duration_s: float = 5.0
-    latency_s: float = 0.0  # command latency outer -> flight controller (DESIGN.md default placement)
-    loss: float = 0.0  # probability a command packet is lost (hold-last on the flight controller)
-    seed: int = 0
-    step_time_s: float = 0.5
-    z_ref_m: float = 1.0
-    mass_scale: float = 1.0  # plant only (Table IV)
-    drag_scale: float = 1.0  # plant only (Table IV)
-    tracking_hold_s: tuple[float, float] = (1.0, 2.0)
+    angle_deg: float = ranged(30.0, -_MAX_ANGLE_DEG, _MAX_ANGLE_DEG, "deg")
+    duration_s: float = ranged(5.0, 0.0, MAX_TIME_S, "s", lo_open=True)
+    latency_s: float = ranged(0.0, 0.0, 1.0, "s")  # command latency outer -> flight controller (DESIGN.md default placement)
+    loss: float = ranged(0.0, 0.0, 1.0, hi_open=True)  # probability a command packet is lost (hold-last on the flight controller)
+    seed: int = ranged(0, 0, 2**63 - 1, integer=True)
+    step_time_s: float = ranged(0.5, 0.0, MAX_TIME_S, "s")
+    z_ref_m: float = ranged(1.0, -1000.0, 1000.0, "m")
+    mass_scale: float = ranged(1.0, 0.1, 10.0)  # plant only (Table IV)
+    drag_scale: float = ranged(1.0, 0.0, 100.0, lo_open=True)  # plant only (Table IV)
+    tracking_hold_s: tuple[float, float] = ranged((1.0, 2.0), 0.0, MAX_TIME_S, "s", lo_open=True)
     tracking_profile: str = "fixed"
     reference: Reference | None = None  # the commanded axis's own reference (replaces the kind's)
-    initial_attitude_sd_deg: float = 0.0  # seeded initial roll / pitch / yaw offset, SD per axis
-    initial_rate_sd_deg_s: float = 0.0  # seeded initial body-rate offset, SD per axis
-    disturbance_time_s: float = 1.0
-    disturbance_rate_deg_s: float = 120.0
-    battery_soc_initial: float | None = None  # None: as in the params
+    initial_attitude_sd_deg: float = ranged(0.0, 0.0, 10.0, "deg")  # seeded initial roll / pitch / yaw offset, SD per axis
+    initial_rate_sd_deg_s: float = ranged(0.0, 0.0, 60.0, "deg/s")  # seeded initial body-rate offset, SD per axis
+    disturbance_time_s: float = ranged(1.0, 0.0, MAX_TIME_S, "s")
+    disturbance_rate_deg_s: float = ranged(120.0, -3600.0, 3600.0, "deg/s")  # 10 turns a second
+    battery_soc_initial: float | None = ranged(None, 0.0, 1.0)  # None: as in the params
     wind: Wind = field(default_factory=Wind)
     disturbances: tuple[Disturbance, ...] = ()
 
@@ -232,6 +235,9 @@ class Scenario:
             raise ConfigError(f"unknown scenario '{self.kind}' (known: {', '.join(KINDS)})")
         if self.axis not in AXES:
             raise ConfigError(f"unknown axis '{self.axis}' (known: {', '.join(AXES)})")
+        if not isinstance(self.tracking_hold_s, tuple | list) or len(self.tracking_hold_s) != 2:
+            raise ConfigError("tracking_hold_s must be (min, max) with 0 < min <= max")
+        check_ranges(self, "scenario")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ConfigError(f"duration must be > 0 s, got {self.duration_s}")
         if self.duration_s > 24 * 3600:

@@ -17,30 +17,26 @@ from ..errors import ConfigError
 from ..model import plant as plant_mod
 from ..model import state as st
 from ..params import Params, PidGains
+from ..ranges import check_ranges, ranged
 from . import kernel as K
 from .backends import PlantBackend, PlantKind, RigidBody
 
 _X_Z, _X_P = st.X_Z, st.X_P
+MAX_TIME_S = 24 * 3600.0  # the longest scenario (24 h)
 
 
 @dataclass(frozen=True)
 class Wind:
     """Wind in the world frame: a constant part plus first-order (Ornstein-Uhlenbeck) gusts per axis."""
 
-    mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_std_m_s: float = 0.0
-    gust_time_constant_s: float = 1.0
+    mean_m_s: tuple[float, float, float] = ranged((0.0, 0.0, 0.0), -100.0, 100.0, "m/s")  # hurricane: ~70 m/s
+    gust_std_m_s: float = ranged(0.0, 0.0, 50.0, "m/s")
+    gust_time_constant_s: float = ranged(1.0, 1e-3, 3600.0, "s")
 
     def __post_init__(self) -> None:
-        if len(self.mean_m_s) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) for v in self.mean_m_s):
+        if not isinstance(self.mean_m_s, tuple | list) or len(self.mean_m_s) != 3:
             raise ConfigError(f"wind.mean_m_s must be three finite numbers (m/s), got {self.mean_m_s!r}")
-        if not (isinstance(self.gust_std_m_s, int | float) and math.isfinite(self.gust_std_m_s)
-                and self.gust_std_m_s >= 0):
-            raise ConfigError(f"wind.gust_std_m_s must be a finite number >= 0, got {self.gust_std_m_s!r}")
-        if not (isinstance(self.gust_time_constant_s, int | float) and math.isfinite(self.gust_time_constant_s)
-                and self.gust_time_constant_s > 0):
-            raise ConfigError(f"wind.gust_time_constant_s must be a finite number > 0, got "
-                              f"{self.gust_time_constant_s!r}")
+        check_ranges(self, "wind")
 
 
 @dataclass(frozen=True)
@@ -49,21 +45,19 @@ class Disturbance:
     ``t_s``), 'torque' (body torque ``value`` N m over [t_s, t_s + duration_s)), 'force' (world force N)."""
 
     kind: str
-    t_s: float
-    value: tuple[float, float, float]
-    duration_s: float = 0.0
+    t_s: float = ranged(lo=0.0, hi=MAX_TIME_S, unit="s")
+    # rad/s, N m or N by kind: bounds far beyond any collision or gust, so sums and squares stay finite
+    value: tuple[float, float, float] = ranged(lo=-1e4, hi=1e4, unit="rad/s | N m | N")
+    duration_s: float = ranged(0.0, 0.0, MAX_TIME_S, "s")
 
     KINDS = {"rate_jump": K.EV_RATE_JUMP, "torque": K.EV_TORQUE, "force": K.EV_FORCE}
 
     def __post_init__(self) -> None:
         if self.kind not in self.KINDS:
             raise ConfigError(f"unknown disturbance kind '{self.kind}' (known: {', '.join(self.KINDS)})")
-        if not (isinstance(self.t_s, int | float) and math.isfinite(self.t_s) and self.t_s >= 0):
-            raise ConfigError(f"disturbance t_s must be a finite number >= 0, got {self.t_s!r}")
-        if not (isinstance(self.duration_s, int | float) and math.isfinite(self.duration_s) and self.duration_s >= 0):
-            raise ConfigError(f"disturbance duration_s must be a finite number >= 0, got {self.duration_s!r}")
-        if len(self.value) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) for v in self.value):
+        if not isinstance(self.value, tuple | list) or len(self.value) != 3:
             raise ConfigError("disturbance value must be three finite numbers")
+        check_ranges(self, "disturbance")
 
     def row(self) -> np.ndarray:
         return np.array([self.KINDS[self.kind], self.t_s, self.t_s + self.duration_s, *self.value, 0.0])
