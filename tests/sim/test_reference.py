@@ -119,12 +119,12 @@ def test_reference_file_round_trips_and_reruns(tmp_path, capsys):
 
 @pytest.mark.parametrize("body, words", [
     ('t_s = [0.0, 1.0, 1.0]\nangle_deg = [0, 1, 2]', "increase strictly"),
-    ('t_s = [0.0, 1.0]\nangle_deg = [0, 100]', "beyond"),
+    ('t_s = [0.0, 1.0]\nangle_deg = [0, 100]', "angle_deg[1] = 100.0 deg is out of range"),
     ('t_s = [0.0, 1.0]\nangle_deg = [0]', "same length"),
     ('t_s = [0.0, nan]\nangle_deg = [0, 1]', "finite"),
     ('segments = [{kind = "jump", duration_s = 1}]', "unknown reference segment kind"),
     ('segments = [{kind = "sine", duration_s = 1, angle_deg = 50, amplitude_deg = 40}]', "beyond"),
-    ('segments = [{kind = "hold", duration_s = -1}]', "duration_s must be > 0"),
+    ('segments = [{kind = "hold", duration_s = -1}]', "duration_s = -1 s is out of range"),
     ('segments = [{kind = "hold", duration_s = 1, angle = 3}]', "unknown reference segment key"),
     ('speed = 3', "unknown scenario reference key"),
     ('', "either segments or samples"),

@@ -76,9 +76,13 @@ def run_reproduce(args: argparse.Namespace) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             load_params(args.params)  # validate before touching anything
-        ensure_output_dir(out)
-        executor = make_executor(workers, args.scheduler)
+        executor = make_executor(workers, args.scheduler)  # an unreachable scheduler must not leave --out behind
     except (ConfigError, SchedulerError) as exc:
+        return _fail(str(exc))
+    try:
+        ensure_output_dir(out)
+    except ConfigError as exc:
+        executor.close()
         return _fail(str(exc))
     for w in getattr(executor, "warnings", []):
         print(f"{PROG}: warning: {w}", file=sys.stderr)

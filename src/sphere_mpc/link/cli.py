@@ -57,7 +57,7 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key", metavar="FILE", help="32-byte MAVLink 2 signing key: reject unsigned packets")
     parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
     parser.add_argument("--failsafe-timeout-s", type=_finite_number, default=0.5,
-                        help="no valid command for this long -> level and hold (default 0.5 s)")
+                        help="no valid command for this long -> level and hold (default 0.5 s, at most 60 s)")
     parser.add_argument("--failsafe-descent-m-s", type=_finite_number, default=0.0,
                         help="descend at this rate in failsafe (default 0: hold altitude)")
     parser.add_argument("--duration-s", type=_finite_number, default=None,
@@ -70,6 +70,10 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
                              "over the horizon, Alg. 2 line 14)")
 
 
+# PX4's COM_OF_LOSS_T allows at most 60 s: a longer timeout is no failsafe at all (1e308 turned it off)
+MAX_FAILSAFE_TIMEOUT_S = 60.0
+
+
 def build_sitl(args: argparse.Namespace):
     """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
     from .security import load_key
@@ -80,8 +84,9 @@ def build_sitl(args: argparse.Namespace):
         raise ConfigError(f"--latency-ms must be in [0, 10000], got {args.latency_ms:g}")
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss:g}")
-    if args.failsafe_timeout_s <= 0:
-        raise ConfigError("--failsafe-timeout-s must be > 0")
+    if not 0 < args.failsafe_timeout_s <= MAX_FAILSAFE_TIMEOUT_S:
+        raise ConfigError(f"--failsafe-timeout-s must be in (0, {MAX_FAILSAFE_TIMEOUT_S:g}] s, "
+                          f"got {args.failsafe_timeout_s:g}")
     if args.failsafe_descent_m_s < 0:
         raise ConfigError("--failsafe-descent-m-s must be >= 0")
     if args.udp is not None and args.baud is not None:
