@@ -15,7 +15,8 @@ A TOML file given with ``--params FILE`` overrides fields of a base set (key ``b
     soc_initial = 0.6
 
 Unknown keys, wrong types and out-of-range values raise :class:`~sphere_mpc.errors.ConfigError` with one
-line naming the offending key.
+line naming the offending key. Each numeric field declares its physical range beside it (``ranged(default,
+lo, hi, unit)``, :mod:`sphere_mpc.ranges`): finite, and within what a real vehicle or a sane study has.
 """
 
 from __future__ import annotations
@@ -41,29 +42,16 @@ MAX_HORIZON = 500
 MAX_WEIGHT = 1e8
 
 
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def _non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-        raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def _finite(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value)):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-
-
 @dataclass(frozen=True)
 class VehicleParams:
     """Rigid body, rotors and aerodynamics (paper Table II plus what it leaves out)."""
 
     mass_kg: float = ranged(1.277, 0.01, 1000.0, "kg")  # Table II
     arm_length_m: float = ranged(0.110, 0.01, 10.0, "m")  # Table II, d
-    thrust_coeff_n_s2: float = ranged(1.5784e-6, 1e-10, 1e-2, "N/(rad/s)^2")  # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
-    drag_torque_coeff_nm_s2: float = ranged(1.4280e-8, 1e-12, 1e-3, "N m/(rad/s)^2")  # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
+    # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
+    thrust_coeff_n_s2: float = ranged(1.5784e-6, 1e-10, 1e-2, "N/(rad/s)^2")
+    # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
+    drag_torque_coeff_nm_s2: float = ranged(1.4280e-8, 1e-12, 1e-3, "N m/(rad/s)^2")
     rotor_thrust_min_n: float = ranged(0.0, 0.0, 1e4, "N")  # Table II (u_min, u_max), read per rotor (DESIGN.md)
     rotor_thrust_max_n: float = ranged(9.5, 0.01, 1e4, "N")
     # Table II prints J_x = 8.810e-2; the corrected set uses J_x = J_y (see module docstring).
@@ -88,19 +76,10 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "vehicle")
-        for name in ("mass_kg", "arm_length_m", "thrust_coeff_n_s2", "drag_torque_coeff_nm_s2",
-                     "rotor_thrust_max_n", "motor_time_constant_s", "gravity_m_s2"):
-            _positive(f"vehicle.{name}", getattr(self, name))
-        for name in ("rotor_thrust_min_n", "rotor_inertia_kg_m2", "drag_linear_n_s_m", "drag_quadratic_n_s2_m2",
-                     "rot_drag_linear_nm_s", "rot_drag_quadratic_nm_s2"):
-            _non_negative(f"vehicle.{name}", getattr(self, name))
-        _finite("vehicle.drag_center_offset_m", self.drag_center_offset_m)
         if self.rotor_thrust_min_n >= self.rotor_thrust_max_n:
             raise ConfigError("vehicle.rotor_thrust_min_n must be below vehicle.rotor_thrust_max_n")
         if len(self.inertia_kg_m2) != 3:
             raise ConfigError("vehicle.inertia_kg_m2 must have three entries (J_x, J_y, J_z)")
-        for j in self.inertia_kg_m2:
-            _positive("vehicle.inertia_kg_m2", j)
         if 4 * self.rotor_thrust_max_n <= self.mass_kg * self.gravity_m_s2:
             raise ConfigError(
                 f"vehicle: four rotors at {self.rotor_thrust_max_n} N cannot lift "
@@ -149,7 +128,8 @@ class BatteryParams:
 
     cells: int = ranged(3, 1, 24, "cells", integer=True)
     capacity_ah: float = ranged(2.2, 0.01, 1000.0, "Ah")
-    r0_ohm: float = ranged(0.015, 0.0, 10.0, "ohm")  # 5 mOhm per cell: a 2.2 Ah 60C pack (max power E^2 / 4 R0 ~ 2.5 kW)
+    # 5 mOhm per cell: a 2.2 Ah 60C pack (max power E^2 / 4 R0 ~ 2.5 kW)
+    r0_ohm: float = ranged(0.015, 0.0, 10.0, "ohm")
     r1_ohm: float = ranged(0.010, 0.0, 10.0, "ohm")
     c1_farad: float = ranged(2000.0, 1e-3, 1e7, "F")  # R1 C1 = 30 s polarisation time constant
     soc_initial: float = ranged(0.95, 0.0, 1.0)
@@ -164,16 +144,6 @@ class BatteryParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "battery")
-        if not isinstance(self.cells, int) or self.cells < 1:
-            raise ConfigError(f"battery.cells must be an integer >= 1, got {self.cells!r}")
-        for name in ("capacity_ah", "c1_farad", "efficiency"):
-            _positive(f"battery.{name}", getattr(self, name))
-        for name in ("r0_ohm", "r1_ohm"):
-            _non_negative(f"battery.{name}", getattr(self, name))
-        if not 0.0 <= self.soc_initial <= 1.0:
-            raise ConfigError(f"battery.soc_initial must be in [0, 1], got {self.soc_initial!r}")
-        if self.efficiency > 1.0:
-            raise ConfigError(f"battery.efficiency must be <= 1, got {self.efficiency!r}")
         if len(self.ocv_soc) != len(self.ocv_cell_v) or len(self.ocv_soc) < 2:
             raise ConfigError("battery.ocv_soc and battery.ocv_cell_v must have the same length >= 2")
         if any(b <= a for a, b in zip(self.ocv_soc, self.ocv_soc[1:], strict=False)):
@@ -203,12 +173,6 @@ class EscParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "esc")
-        _finite("esc.intercept", self.intercept)
-        _positive("esc.coeff_rotor_speed", self.coeff_rotor_speed)
-        _finite("esc.coeff_voltage", self.coeff_voltage)
-        _positive("esc.calibration_voltage_v", self.calibration_voltage_v)
-        _finite("esc.duty_min", self.duty_min)
-        _finite("esc.duty_max", self.duty_max)
         if self.duty_min >= self.duty_max:
             raise ConfigError("esc.duty_min must be below esc.duty_max")
 
@@ -218,7 +182,8 @@ class SensorParams:
     """IMU and the flight controller's measurements (noise as 1-sigma per sample)."""
 
     gyro_noise_rad_s: float = ranged(2.0e-3, 0.0, 1.0, "rad/s")  # MPU-6000 class, 400 Hz, with vibration
-    gyro_bias_rad_s: float = ranged(2.0e-3, 0.0, 1.0, "rad/s")  # residual after start-up calibration: 1-sigma of a constant bias
+    # residual after start-up calibration: 1-sigma of a constant bias
+    gyro_bias_rad_s: float = ranged(2.0e-3, 0.0, 1.0, "rad/s")
     attitude_noise_rad: float = ranged(1.5e-3, 0.0, 1.0, "rad")  # attitude estimate of the flight controller
     altitude_noise_m: float = ranged(0.01, 0.0, 10.0, "m")
     vertical_rate_noise_m_s: float = ranged(0.02, 0.0, 10.0, "m/s")
@@ -228,9 +193,6 @@ class SensorParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "sensors")
-        for f in fields(self):
-            if f.name != "noise":
-                _non_negative(f"sensors.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -244,10 +206,6 @@ class TimingParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "timing")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
-                raise ConfigError(f"timing.{f.name} must be a positive integer (Hz), got {v!r}")
         if self.base_rate_hz > 1_000_000:
             raise ConfigError("timing: the rates' least common multiple exceeds 1 MHz; choose commensurate rates")
 
@@ -266,8 +224,6 @@ class PidGains:
 
     def __post_init__(self) -> None:
         check_ranges(self, "gain")
-        for name in ("kp", "ki", "kd"):
-            _non_negative(f"gain {name}", getattr(self, name))
 
     @classmethod
     def from_table(cls, kp: float, ki: float, kd: float) -> PidGains:
@@ -292,7 +248,8 @@ class PidParams:
                                                                       (3500, 3, 100))
     rate_limit_rad_s: float = ranged(4.0, 1e-3, 100.0, "rad/s")  # output limit of the angle loop (about 230 deg/s)
     angle_integral_limit: float = ranged(0.5, 0.0, 100.0, "rad/s")  # anti-windup clamp on ki * sum(e), rad/s
-    rate_integral_limit_nm: float = ranged(0.2, 0.0, 1e3, "N m")  # anti-windup clamp on the rate loop's integral term, N m
+    # anti-windup clamp on the rate loop's integral term, N m
+    rate_integral_limit_nm: float = ranged(0.2, 0.0, 1e3, "N m")
     # Rate-loop output limits (roll, pitch, yaw) N m: half the differential a hover-trimmed pair can give
     # (roll/pitch: d * F_max / 2 = 0.52 N m; yaw is ~10x weaker per rotor: C_M / C_T * 4 * F_hover / 2).
     rate_output_limit_nm: tuple[float, float, float] = ranged((0.5, 0.5, 0.05), 1e-6, 1e3, "N m")
@@ -307,13 +264,6 @@ class PidParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "pid")
-        for name in ("rate_limit_rad_s",):
-            _positive(f"pid.{name}", getattr(self, name))
-        for name in ("angle_integral_limit", "rate_integral_limit_nm", "derivative_filter_hz", "altitude_kp_n_m",
-                     "altitude_ki_n_m_s", "altitude_kd_n_s_m", "altitude_integral_limit_n"):
-            _non_negative(f"pid.{name}", getattr(self, name))
-        for lim in self.rate_output_limit_nm:
-            _positive("pid.rate_output_limit_nm", lim)
         for name in ("angle_gains", "rate_gains", "mpc_rate_gains"):
             g = getattr(self, name)
             if len(g) != 3 or not all(isinstance(x, PidGains) for x in g):
@@ -325,9 +275,12 @@ class MpcParams:
     """Condensed MPC (Algorithm 1, Table III "MPC-PID") and its mechanisms (Algorithm 2, eq. 8-13)."""
 
     horizon: int = ranged(20, 1, MAX_HORIZON, "steps", integer=True)  # Table III N
-    step_s: float = ranged(0.020, 1e-4, 1.0, "s")  # Table III dt: prediction step (the MPC is re-solved at the outer rate)
-    wq: tuple[float, float, float, float] = ranged((90.0, 2.0, 2.0, 2.0), 0.0, MAX_WEIGHT)  # Table III W_q on [z, phi, theta, psi]
-    wr: tuple[float, float, float, float] = ranged((5.0, 0.5, 0.5, 0.5), 0.0, MAX_WEIGHT)  # Table III W_r on [T, tau_x, tau_y, tau_z]
+    # Table III dt: prediction step (the MPC is re-solved at the outer rate)
+    step_s: float = ranged(0.020, 1e-4, 1.0, "s")
+    # Table III W_q on [z, phi, theta, psi]
+    wq: tuple[float, float, float, float] = ranged((90.0, 2.0, 2.0, 2.0), 0.0, MAX_WEIGHT)
+    # Table III W_r on [T, tau_x, tau_y, tau_z]
+    wr: tuple[float, float, float, float] = ranged((5.0, 0.5, 0.5, 0.5), 0.0, MAX_WEIGHT)
     terminal_cost: bool = False
     angle_limit_rad: float | None = ranged(None, 1e-3, math.pi / 2, "rad")
     rate_limit_rad_s: float | None = ranged(None, 1e-3, 100.0, "rad/s")
@@ -354,20 +307,9 @@ class MpcParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, "mpc")
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ConfigError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
-        _positive("mpc.step_s", self.step_s)
-        if self.max_solve_time_s is not None:
-            _positive("mpc.max_solve_time_s", self.max_solve_time_s)
         if len(self.wq) != 4 or len(self.wr) != 4:
             raise ConfigError("mpc.wq and mpc.wr must have four entries")
-        for w in (*self.wq, *self.wr):
-            _non_negative("mpc weight", w)
-        for name in ("disturbance_threshold_rad_s2", "disturbance_threshold_z_m_s2", "disturbance_gain"):
-            _non_negative(f"mpc.{name}", getattr(self, name))
-        if not 0.0 <= self.disturbance_decay < 1.0:
-            raise ConfigError(f"mpc.disturbance_decay must be in [0, 1), got {self.disturbance_decay!r}")
-        if not isinstance(self.lookahead_steps, int) or not 1 <= self.lookahead_steps <= self.horizon:
+        if self.lookahead_steps > self.horizon:
             raise ConfigError("mpc.lookahead_steps must be an integer in [1, horizon]")
 
 

@@ -212,8 +212,10 @@ class Scenario:
     axis: str = "roll"
     angle_deg: float = ranged(30.0, -_MAX_ANGLE_DEG, _MAX_ANGLE_DEG, "deg")
     duration_s: float = ranged(5.0, 0.0, MAX_TIME_S, "s", lo_open=True)
-    latency_s: float = ranged(0.0, 0.0, 1.0, "s")  # command latency outer -> flight controller (DESIGN.md default placement)
-    loss: float = ranged(0.0, 0.0, 1.0, hi_open=True)  # probability a command packet is lost (hold-last on the flight controller)
+    # command latency outer -> flight controller (DESIGN.md default placement)
+    latency_s: float = ranged(0.0, 0.0, 1.0, "s")
+    # probability a command packet is lost (hold-last on the flight controller)
+    loss: float = ranged(0.0, 0.0, 1.0, hi_open=True)
     seed: int = ranged(0, 0, 2**63 - 1, integer=True)
     step_time_s: float = ranged(0.5, 0.0, MAX_TIME_S, "s")
     z_ref_m: float = ranged(1.0, -1000.0, 1000.0, "m")
@@ -222,7 +224,8 @@ class Scenario:
     tracking_hold_s: tuple[float, float] = ranged((1.0, 2.0), 0.0, MAX_TIME_S, "s", lo_open=True)
     tracking_profile: str = "fixed"
     reference: Reference | None = None  # the commanded axis's own reference (replaces the kind's)
-    initial_attitude_sd_deg: float = ranged(0.0, 0.0, 10.0, "deg")  # seeded initial roll / pitch / yaw offset, SD per axis
+    # seeded initial roll / pitch / yaw offset, SD per axis
+    initial_attitude_sd_deg: float = ranged(0.0, 0.0, 10.0, "deg")
     initial_rate_sd_deg_s: float = ranged(0.0, 0.0, 60.0, "deg/s")  # seeded initial body-rate offset, SD per axis
     disturbance_time_s: float = ranged(1.0, 0.0, MAX_TIME_S, "s")
     disturbance_rate_deg_s: float = ranged(120.0, -3600.0, 3600.0, "deg/s")  # 10 turns a second
