@@ -303,7 +303,7 @@ class MpcParams:
     # Wall-clock deadline of one MPC step; slower counts as a time-out (fallback). None: no deadline, the
     # default, because computation time is not part of a simulation (results must not depend on machine
     # load); `sphere-mpc fly` sets 80 % of the outer period unless a params file gives a value.
-    max_solve_time_s: float | None = ranged(None, 1e-6, 10.0, "s")
+    max_solve_time_s: float | None = ranged(None, 0.0, 60.0, "s", lo_open=True)
 
     def __post_init__(self) -> None:
         check_ranges(self, "mpc")
