@@ -293,7 +293,8 @@ class MpcParams:
     # sensor noise on (experiments/threshold.py recomputes it; the numbers are in docs/paper-notes.md).
     disturbance_threshold_rad_s2: float = ranged(12.8, 0.0, 1e6, "rad/s^2")  # body-rate channels p, q, r
     disturbance_threshold_z_m_s2: float = ranged(3.15, 0.0, 1e6, "m/s^2")  # z-rate channel
-    disturbance_gain: float = ranged(0.1, 0.0, 100.0)  # the suppression sweep reaches 4  # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue
+    # Algorithm 1 line 3 / Algorithm 2 line 8: Dvalue (the suppression sweep reaches 4)
+    disturbance_gain: float = ranged(0.1, 0.0, 100.0)
     disturbance_decay: float = ranged(0.8, 0.0, 1.0, hi_open=True)  # per-cycle decay of the held estimate once below Th
     # eq. 13 Tm: desired body rate = the rate the MPC plan reaches this many prediction steps ahead. Two steps
     # (40 ms) cover the lag between a rate set-point and the body rate (rate loop ~20 ms + 10 ms filter + the
