@@ -51,7 +51,7 @@ class VehicleParams:
     # Table II C_T: F_i = C_T w_i^2 [N/(rad/s)^2]
     thrust_coeff_n_s2: float = ranged(1.5784e-6, 1e-10, 1e-2, "N/(rad/s)^2")
     # Table II C_M: Q_i = C_M w_i^2 [N m/(rad/s)^2]
-    drag_torque_coeff_nm_s2: float = ranged(1.4280e-8, 1e-12, 1e-3, "N m/(rad/s)^2")
+    drag_torque_coeff_nm_s2: float = ranged(1.4280e-8, 0.0, 1e-3, "N m/(rad/s)^2", lo_open=True)
     rotor_thrust_min_n: float = ranged(0.0, 0.0, 1e4, "N")  # Table II (u_min, u_max), read per rotor (DESIGN.md)
     rotor_thrust_max_n: float = ranged(9.5, 0.01, 1e4, "N")
     # Table II prints J_x = 8.810e-2; the corrected set uses J_x = J_y (see module docstring).
