@@ -71,6 +71,7 @@ def _tlog_count(path) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(int(DURATION_S) + 300)  # the suite's 600 s default would cut the 10-minute flight short
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc for the memory figures")
 def test_soak_fly_against_sitl_at_30_percent_loss_and_20_ms(tmp_path):
     port = free_udp_port()
