@@ -133,7 +133,7 @@ def test_bounds_are_accepted_when_closed():
                 assert not _own_range_error(str(exc), BASES[cls][1], name), str(exc)
 
 
-@pytest.mark.parametrize("table", ["vehicle", "battery", "esc", "sensors", "timing", "pid", "mpc"])
+@pytest.mark.parametrize("table", ["vehicle", "battery", "esc", "sensors", "timing", "pid", "mpc", "contact"])
 def test_the_loader_names_the_toml_key(table):
     """Through the TOML loader: NaN in each numeric key of each table is refused, naming ``table.key``."""
     cls = type(getattr(P.Params(), table))

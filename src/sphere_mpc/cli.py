@@ -74,6 +74,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool 
     p.add_argument("--latency-ms", type=float, default=None, help="command latency to the flight controller")
     p.add_argument("--loss", type=float, default=None, help="command packet loss probability in [0, 1)")
     p.add_argument("--seed", type=int, default=None, help="default 0")
+    p.add_argument("--speed-m-s", type=float, default=None,
+                   help="wall-hit: approach speed (default 2 m/s)")
     p.add_argument("--scenario-file", default=None, metavar="TOML",
                    help="scenario as TOML (any Scenario field: wind, disturbances, mass_scale, ...); flags override")
 
@@ -121,7 +123,7 @@ def scenario_from_args(args: argparse.Namespace):
         data = load_scenario_file(args.scenario_file)
     flags = {"kind": args.scenario, "axis": args.axis, "angle_deg": args.angle_deg, "duration_s": args.duration_s,
              "latency_s": None if args.latency_ms is None else args.latency_ms / 1000.0, "loss": args.loss,
-             "seed": args.seed}
+             "seed": args.seed, "speed_m_s": getattr(args, "speed_m_s", None)}
     data.update({k: v for k, v in flags.items() if v is not None})
     return Scenario.from_dict(data)
 
@@ -144,13 +146,13 @@ def load_scenario_file(path_str: str) -> dict:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import registry
     from .sim import StopReason, simulate
-    from .sim.backends import make_plant_backend
+    from .sim.backends import CONTACT_BACKENDS, make_plant_backend
     from .sim.vehicle import log_divider
 
     params = load_params_reporting_warnings(args.params)
     entry = registry.entry(args.controller)
     scenario = scenario_from_args(args)
-    plant = make_plant_backend(args.plant)
+    plant = make_plant_backend(args.plant, params, args.scene)
     log_divider(params, args.log_rate_hz)  # refuse a bad rate before anything is written
     switches = switches_from_args(args, params, entry.switches)
     controller = entry.build(params, **switches)
@@ -161,6 +163,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     metrics = result.metrics()
     metrics["switches"] = switches
     metrics["plant"] = plant.name
+    if args.plant in CONTACT_BACKENDS:
+        metrics["scene"] = args.scene or "air"
+        metrics["contact_fraction"] = result.counters["contact_fraction"]
+        metrics["max_contact_force_n"] = result.counters["max_contact_force_n"]
     metrics["log_rate_hz"] = args.log_rate_hz or params.timing.inner_rate_hz
     if result.stop_reason is not StopReason.COMPLETED:
         print(f"warning: the run stopped early: {result.stop_reason} at t={result.t_s[-1]:.3f} s "
@@ -247,7 +253,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params_argument(p)
     p.add_argument("--plant", default="rigid", choices=_plant_backend_names(),
                    help="plant backend: the compiled rigid body (default), the same called by address "
-                        "(rigid-native), or an independent solve_ivp rigid body (scipy, ~100x slower)")
+                        "(rigid-native), an independent solve_ivp rigid body (scipy, ~100x slower), or MuJoCo "
+                        "with the caged sphere's contacts (mujoco: see --scene)")
+    p.add_argument("--scene", default=None, metavar="NAME|FILE.xml",
+                   help="contact backend's world: air (default), lawn, hardwood, gravel, room, or your own MJCF "
+                        "file (the vehicle is inserted at its origin)")
     p.add_argument("--log-rate-hz", type=float, default=None,
                    help="rate of the logged time series and metrics (a divisor of the plant rate; "
                         "default the inner loop's 200 Hz)")

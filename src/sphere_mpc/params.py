@@ -315,6 +315,57 @@ class MpcParams:
 
 
 @dataclass(frozen=True)
+class ContactParams:
+    """The caged sphere's body and the surfaces it touches (MuJoCo contact backend, ``sim.mujoco_plant``).
+
+    None of it is in the paper (section V shows the cage, Figs. 10-11, but gives no dimension and no surface
+    data); each value says where it comes from. ``docs/paper-notes.md`` has a row per choice.
+    """
+
+    # A ~0.4 m lattice sphere around a 0.22 m (motor to motor) airframe: the size the drag model assumes
+    # (vehicle.drag_quadratic_n_s2_m2) and the one the feasibility prototype used.
+    cage_radius_m: float = ranged(0.20, 0.01, 10.0, "m")
+    # The cage centre sits above the centre of mass (battery and flight controller hang low): the same lever
+    # as the drag's centre of pressure (vehicle.drag_center_offset_m), which is the cage's centroid.
+    cage_center_offset_m: float = ranged(0.02, -1.0, 1.0, "m")
+    # Contact softness (MuJoCo solref: time constant, damping ratio). 10 ms: a carbon-fibre lattice with foam
+    # bumpers deflects millimetres in a 2 m/s hit (the prototype's 2 ms cage bounced 14 mm off the ground when
+    # sliding at 2 m/s, 10 ms 0.6 mm); it must stay >= 2 plant steps for MuJoCo's solver to be stable.
+    cage_time_constant_s: float = ranged(0.010, 1e-4, 1.0, "s")
+    cage_damping_ratio: float = ranged(1.0, 0.01, 10.0)  # critically damped: a lattice cage barely bounces
+    # Sliding friction coefficients of the cage (carbon fibre, plastic joints) on each surface: textbook ranges
+    # (grass 0.35-0.6, varnished wood 0.2-0.4, loose gravel 0.5-0.7, painted wall 0.3-0.5), mid values.
+    lawn_friction: float = ranged(0.45, 0.0, 5.0)
+    hardwood_friction: float = ranged(0.30, 0.0, 5.0)
+    gravel_friction: float = ranged(0.60, 0.0, 5.0)
+    wall_friction: float = ranged(0.40, 0.0, 5.0)
+    # Rolling resistance F = c N (dimensionless), applied outside MuJoCo as a torque c N R against the cage's
+    # rolling (MuJoCo's condim-6 rolling friction broke pure rolling into intermittent contact in the prototype).
+    # Balls on turf 0.05-0.2, on wood 0.005-0.02; gravel: small, its relief (below) does the rest.
+    lawn_rolling_resistance: float = ranged(0.10, 0.0, 1.0)
+    hardwood_rolling_resistance: float = ranged(0.01, 0.0, 1.0)
+    gravel_rolling_resistance: float = ranged(0.05, 0.0, 1.0)
+    # Gravel as a heightfield of random bumps on a 5 cm grid (pebbles of 2-4 cm), 0-1 cm high: a 0.2 m sphere rests
+    # on the pebbles' tops and feels ~1 cm of relief. The prototype's 0-3 cm (random 3 cm steps every 5 cm: a
+    # bed of bricks rather than gravel) threw the cage off at 2-5 m/s with every controller.
+    gravel_bump_height_m: float = ranged(0.01, 0.0, 0.5, "m")
+    gravel_cell_m: float = ranged(0.05, 0.005, 1.0, "m")
+    gravel_seed: int = ranged(0, 0, 2**31 - 1, integer=True)  # one fixed terrain: every trial rolls on the same
+    # Below this rolling rate the rolling resistance fades linearly to zero (no stiction model: no chatter at rest).
+    rolling_rate_deadband_rad_s: float = ranged(0.1, 1e-6, 100.0, "rad/s")
+
+    def __post_init__(self) -> None:
+        check_ranges(self, "contact")
+        if abs(self.cage_center_offset_m) >= self.cage_radius_m:
+            raise ConfigError("contact.cage_center_offset_m must be smaller than contact.cage_radius_m "
+                              "(the centre of mass lies inside the cage)")
+
+    def surface(self, name: str) -> tuple[float, float]:
+        """(sliding friction, rolling resistance) of the surface ``name`` (lawn, hardwood, gravel)."""
+        return getattr(self, f"{name}_friction"), getattr(self, f"{name}_rolling_resistance")
+
+
+@dataclass(frozen=True)
 class Params:
     """Everything a simulation or a flight needs."""
 
@@ -326,6 +377,7 @@ class Params:
     timing: TimingParams = field(default_factory=TimingParams)
     pid: PidParams = field(default_factory=PidParams)
     mpc: MpcParams = field(default_factory=MpcParams)
+    contact: ContactParams = field(default_factory=ContactParams)
 
     def warnings(self) -> list[str]:
         """Physically doubtful but accepted values, as one-line messages."""

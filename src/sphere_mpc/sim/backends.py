@@ -155,17 +155,33 @@ class ScipyRigidBody(PlantBackend):
         return {"plant_rhs_evaluations": self.evaluations}
 
 
-#: name -> backend class (``simulate --plant NAME``)
-PLANT_BACKENDS: dict[str, type[PlantBackend]] = {
-    RigidBody.name: RigidBody,
-    NativeRigidBody.name: NativeRigidBody,
-    ScipyRigidBody.name: ScipyRigidBody,
+def _mujoco_backend(scene: str, params):
+    from .mujoco_plant import MujocoBody  # its own module: the cfunc loads only when asked for
+    from .scenes import resolve_scene
+
+    resolve_scene(scene)  # an unknown name or a missing file: one line before anything runs
+    return MujocoBody(scene, params.contact, plant_rate_hz=params.timing.plant_rate_hz)
+
+
+#: name -> backend factory ``(scene, params)`` (``simulate --plant NAME``); only ``mujoco`` has scenes
+PLANT_BACKENDS = {
+    RigidBody.name: lambda scene, params: RigidBody(),
+    NativeRigidBody.name: lambda scene, params: NativeRigidBody(),
+    ScipyRigidBody.name: lambda scene, params: ScipyRigidBody(),
+    "mujoco": _mujoco_backend,
 }
+#: the backends whose bodies have a cage that touches a scene
+CONTACT_BACKENDS = ("mujoco",)
 
 
-def make_plant_backend(name: str) -> PlantBackend:
-    """A new backend by name (one of :data:`PLANT_BACKENDS`)."""
-    try:
-        return PLANT_BACKENDS[name]()
-    except KeyError:
-        raise ConfigError(f"unknown plant backend '{name}' (known: {', '.join(PLANT_BACKENDS)})") from None
+def make_plant_backend(name: str, params=None, scene: str | None = None) -> PlantBackend:
+    """A new backend by name (one of :data:`PLANT_BACKENDS`); ``scene`` (``sim.scenes``) for the contact backend,
+    whose cage and surfaces come from ``params.contact`` (default parameters when None). The rigid backends
+    simulate free air and refuse any scene but ``air``."""
+    from ..params import Params
+
+    if name not in PLANT_BACKENDS:
+        raise ConfigError(f"unknown plant backend '{name}' (known: {', '.join(PLANT_BACKENDS)})")
+    if name not in CONTACT_BACKENDS and scene not in (None, "air"):
+        raise ConfigError(f"plant '{name}' simulates free air only: scene '{scene}' needs --plant mujoco")
+    return PLANT_BACKENDS[name](scene or "air", params if params is not None else Params())

@@ -11,6 +11,16 @@ Kinds:
 ``disturbance``  hold level; at ``disturbance_time_s`` a collision makes the ``axis`` body rate jump by
                  ``disturbance_rate_deg_s`` (paper Figs. 6-7, 13).
 
+Contact kinds (the MuJoCo backend, ``--plant mujoco``; :mod:`.contact_scenarios` places the vehicle):
+
+``ground-roll``  start at rest on the floor under the scene's origin; an attitude step of ``angle_deg`` on ``axis``
+                 at ``step_time_s`` (or ``reference``) while the collective thrust carries ``thrust_fraction`` of
+                 the weight (default :data:`GROUND_THRUST_FRACTION`): the tilted thrust pushes the cage along the
+                 ground (paper section V, Figs. 12, 15-17);
+``wall-hit``     fly level at ``z_ref_m`` at ``speed_m_s`` into the nearest wall, reached ``WALL_LEAD_S`` after the
+                 start; the approach runs along the axis whose attitude the hit disturbs (roll: +y, pitch and yaw:
+                 +x) turned by ``wall_angle_deg`` about the vertical (0: head-on).
+
 Any kind may carry its own commanded-axis reference, ``reference`` (:class:`Reference`; TOML table
 ``[scenario.reference]``): ``segments`` (hold / ramp / sine pieces) or ``t_s`` + ``angle_deg`` samples
 (linearly interpolated); it replaces the kind's built-in reference. ``initial_attitude_sd_deg`` and
@@ -29,7 +39,12 @@ from ..errors import ConfigError
 from ..ranges import check_ranges, ranged
 from .vehicle import MAX_TIME_S, Disturbance, Wind
 
-KINDS = ("hover", "step", "tracking", "disturbance")
+KINDS = ("hover", "step", "tracking", "disturbance", "ground-roll", "wall-hit")
+CONTACT_KINDS = ("ground-roll", "wall-hit")  # need a scene with a floor / a wall (the MuJoCo backend)
+#: ground-roll's default share of the weight the thrust carries: the floor takes 20 % (a firm contact) and the
+#: tilted thrust, 0.8 m g tan(10-15 deg) = 1.8-2.7 N, beats the sliding friction mu 0.2 m g (0.75-1.5 N with the
+#: default surfaces) at the paper's targets on every surface, so the cage moves
+GROUND_THRUST_FRACTION = 0.8
 AXES = ("roll", "pitch", "yaw")
 TRACKING_PROFILES = ("fixed", "random-steps")
 SEGMENT_KINDS = ("hold", "ramp", "sine")
@@ -230,6 +245,11 @@ class Scenario:
     disturbance_time_s: float = ranged(1.0, 0.0, MAX_TIME_S, "s")
     disturbance_rate_deg_s: float = ranged(120.0, -3600.0, 3600.0, "deg/s")  # 10 turns a second
     battery_soc_initial: float | None = ranged(None, 0.0, 1.0)  # None: as in the params
+    # collective thrust as a share of the hover thrust (tilt-compensated), replacing the altitude hold;
+    # None: altitude hold (ground-roll: GROUND_THRUST_FRACTION)
+    thrust_fraction: float | None = ranged(None, 0.0, 2.0)
+    speed_m_s: float = ranged(2.0, 0.0, 20.0, "m/s")  # wall-hit approach speed (20 m/s: a racing quadrotor)
+    wall_angle_deg: float = ranged(0.0, -80.0, 80.0, "deg")  # wall-hit approach, from head-on
     wind: Wind = field(default_factory=Wind)
     disturbances: tuple[Disturbance, ...] = ()
 
@@ -274,6 +294,13 @@ class Scenario:
             if not (math.isfinite(v) and 0 <= v <= cap):
                 raise ConfigError(f"{name} must be in [0, {cap:g}], got {v}")
 
+    @property
+    def effective_thrust_fraction(self) -> float | None:
+        """The thrust share the run commands (None: the controller's altitude hold)."""
+        if self.thrust_fraction is not None:
+            return self.thrust_fraction
+        return GROUND_THRUST_FRACTION if self.kind == "ground-roll" else None
+
     def angle_reference(self) -> Reference | None:
         """The commanded axis's reference as a :class:`Reference`, or None where it is the held step schedule."""
         if self.reference is not None:
@@ -308,7 +335,7 @@ class Scenario:
         ref = self.angle_reference()
         if ref is not None:
             return ref.steps(self.duration_s)
-        if self.kind == "step":
+        if self.kind in ("step", "ground-roll"):
             return np.array([self.step_time_s]), np.array([a])
         if self.kind == "tracking":
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0x7EAC]))
@@ -382,7 +409,7 @@ class Scenario:
                 data["tracking_hold_s"] = tuple(data["tracking_hold_s"])
             for k in ("angle_deg", "duration_s", "latency_s", "loss", "step_time_s", "z_ref_m", "mass_scale",
                       "drag_scale", "disturbance_time_s", "disturbance_rate_deg_s", "initial_attitude_sd_deg",
-                      "initial_rate_sd_deg_s"):
+                      "initial_rate_sd_deg_s", "thrust_fraction", "speed_m_s", "wall_angle_deg"):
                 if k in data and isinstance(data[k], int) and not isinstance(data[k], bool):
                     data[k] = float(data[k])  # TOML integers are fine where a float is expected
                 elif k in data and not isinstance(data[k], float):

@@ -19,6 +19,7 @@ from ..control.safety import safe_command
 from ..params import Params
 from . import kernel as K
 from .backends import PlantBackend
+from .contact_scenarios import check_contact_kind, commanded_thrust, place
 from .link import LinkChannel
 from .metrics import compute_metrics
 from .scenarios import Scenario
@@ -174,6 +175,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
     if scenario.battery_soc_initial is not None:
         params = replace(params, battery=replace(params.battery, soc_initial=scenario.battery_soc_initial))
     tm = params.timing
+    check_contact_kind(scenario, plant)
     warmup()
     wall0 = time.perf_counter()
     seeds = np.random.SeedSequence(scenario.seed).spawn(2)
@@ -183,7 +185,8 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
                      wind=scenario.wind, disturbances=scenario.all_disturbances(),
                      log_capacity=int(scenario.duration_s * (log_rate_hz or tm.inner_rate_hz)) + 8,
                      duration_hint_s=scenario.duration_s, backend=plant, log_rate_hz=log_rate_hz,
-                     initial_offsets=scenario.initial_offsets())
+                     initial_offsets=scenario.initial_offsets(),
+                     placement=lambda backend, x: place(backend, x, scenario))
     link = LinkChannel(scenario.latency_s, scenario.loss, np.random.default_rng(seeds[1]))
     controller.reset()
     controller.set_input_delay(scenario.latency_s)
@@ -192,11 +195,14 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
     # sampled every cycle as it is (ramps and sines too), over the future times the controller asks for
     feed = ReferenceFeed(scenario, tm.outer_rate_hz, preview_offsets(controller))
     unsafe = 0
+    thrust_override = scenario.effective_thrust_fraction is not None
     stop = StopReason.COMPLETED
     try:
         for i in range(n_outer):
             t = i / tm.outer_rate_hz
             cmd = controller.update(t, veh.measurement(), feed.at(i))
+            if thrust_override:
+                cmd = commanded_thrust(params, scenario, cmd, veh.S[K.S_MEAS:K.S_MEAS + 3])
             cmd, replaced = safe_command(params, cmd)
             unsafe += replaced
             arrival = link.send(t)

@@ -144,6 +144,8 @@ class VehicleSim:
     log_capacity : rows of the log kept before :meth:`drain_log` (it grows when needed).
     backend : the plant (:mod:`.backends`); default the compiled rigid body. One backend object per vehicle.
     log_rate_hz : rate of the log rows (a divisor of the plant rate); default the inner loop's rate.
+    placement : ``placement(backend, x)`` may move the initial state ``x`` after the backend is bound (the scene
+        is known then) and before it is reset.
     """
 
     QUEUE_ROWS = 512
@@ -154,7 +156,7 @@ class VehicleSim:
                  wind: Wind | None = None, disturbances: tuple[Disturbance, ...] = (),
                  log_capacity: int = 4096, duration_hint_s: float | None = None,
                  backend: PlantBackend | None = None, log_rate_hz: float | None = None,
-                 initial_offsets: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 initial_offsets: tuple[np.ndarray, np.ndarray] | None = None, placement=None) -> None:
         self.params = params
         tm = params.timing
         self.base_hz = tm.base_rate_hz
@@ -168,6 +170,9 @@ class VehicleSim:
         if not isinstance(self.backend, PlantBackend):
             raise ConfigError(f"plant backend must be a sim.backends.PlantBackend, got {type(self.backend).__name__}")
         self.backend.bind(self.P)
+        if placement is not None:  # e.g. a contact scenario: on the floor, or flying at a wall
+            placement(self.backend, self.x)
+            self.x_prev[:] = self.x
         self.backend.reset(self.x)
         self._plant_kind = int(self.backend.kind)
         self._native = self.backend.native_step() if self.backend.kind is PlantKind.NATIVE else (0, 0)
