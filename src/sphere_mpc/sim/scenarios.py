@@ -412,7 +412,7 @@ class Scenario:
                       "initial_rate_sd_deg_s", "thrust_fraction", "speed_m_s", "wall_angle_deg"):
                 if k in data and isinstance(data[k], int) and not isinstance(data[k], bool):
                     data[k] = float(data[k])  # TOML integers are fine where a float is expected
-                elif k in data and not isinstance(data[k], float):
+                elif k in data and not isinstance(data[k], float) and not (k == "thrust_fraction" and data[k] is None):
                     raise ConfigError(f"scenario {k} must be a number, got {data[k]!r}")
             return cls(**data)
         except (TypeError, KeyError, ValueError, AttributeError) as exc:
