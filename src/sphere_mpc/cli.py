@@ -76,6 +76,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool 
     p.add_argument("--seed", type=int, default=None, help="default 0")
     p.add_argument("--speed-m-s", type=float, default=None,
                    help="wall-hit: approach speed (default 2 m/s)")
+    p.add_argument("--wall-angle-deg", type=float, default=None,
+                   help="wall-hit: approach angle from head-on, about the vertical (default 0)")
     p.add_argument("--scenario-file", default=None, metavar="TOML",
                    help="scenario as TOML (any Scenario field: wind, disturbances, mass_scale, ...); flags override")
 
@@ -123,7 +125,8 @@ def scenario_from_args(args: argparse.Namespace):
         data = load_scenario_file(args.scenario_file)
     flags = {"kind": args.scenario, "axis": args.axis, "angle_deg": args.angle_deg, "duration_s": args.duration_s,
              "latency_s": None if args.latency_ms is None else args.latency_ms / 1000.0, "loss": args.loss,
-             "seed": args.seed, "speed_m_s": getattr(args, "speed_m_s", None)}
+             "seed": args.seed, "speed_m_s": getattr(args, "speed_m_s", None),
+             "wall_angle_deg": getattr(args, "wall_angle_deg", None)}
     data.update({k: v for k, v in flags.items() if v is not None})
     return Scenario.from_dict(data)
 
