@@ -147,6 +147,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import registry
     from .sim import StopReason, simulate
     from .sim.backends import CONTACT_BACKENDS, make_plant_backend
+    from .sim.contact_scenarios import check_start
     from .sim.vehicle import log_divider
 
     params = load_params_reporting_warnings(args.params)
@@ -154,6 +155,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     plant = make_plant_backend(args.plant, params, args.scene)
     log_divider(params, args.log_rate_hz)  # refuse a bad rate before anything is written
+    check_start(params, scenario, plant)  # ... and a scene that fails to compile or has no place to start
     switches = switches_from_args(args, params, entry.switches)
     controller = entry.build(params, **switches)
     out = Path(args.out) if args.out else None

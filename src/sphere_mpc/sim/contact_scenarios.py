@@ -14,6 +14,7 @@ import numpy as np
 from ..control.base import Command
 from ..control.pid import tilt_compensate
 from ..errors import ConfigError
+from ..model import plant as pm
 from ..model import state as st
 from ..params import Params
 from .scenarios import CONTACT_KINDS, Scenario
@@ -28,6 +29,19 @@ def check_contact_kind(scenario: Scenario, backend) -> None:
     """A contact kind needs the contact backend: one line otherwise."""
     if scenario.kind in CONTACT_KINDS and getattr(backend, "name", "rigid") != "mujoco":
         raise ConfigError(f"scenario '{scenario.kind}' needs the contact backend (--plant mujoco --scene ...)")
+
+
+def check_start(params: Params, scenario: Scenario, backend) -> None:
+    """Refuse, before a command writes anything, a run that would fail at its start: a contact kind off the
+    contact backend, a scene that does not compile (MuJoCo missing, bad MJCF, reserved names, numerics out of
+    range) or has no place to start ``scenario`` (no floor, no wall). Uses a throwaway copy of the backend
+    (``backend`` itself stays unbound: one backend object serves one run)."""
+    check_contact_kind(scenario, backend)
+    if getattr(backend, "name", "rigid") != "mujoco":
+        return
+    probe = type(backend)(backend.scene, backend.contact, plant_rate_hz=backend.plant_rate_hz)
+    probe.bind(pm.pack_params(params, mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale))
+    place(probe, pm.initial_state(params, z_m=scenario.z_ref_m), scenario)
 
 
 def place(backend, x: np.ndarray, scenario: Scenario) -> None:

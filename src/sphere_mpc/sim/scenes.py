@@ -18,8 +18,8 @@ ground (measured: a 0.2 m sphere carrying 20 % of its weight, sliding at 1-1.6 m
 of its steps, every cone and integrator). A shipped scene carries its coefficients; a user's scene may too, as
 ``<custom><numeric name="ground_friction" data="mu"/>`` (contacts whose normal is within 45 deg of vertical),
 ``wall_friction`` (the rest) and ``rolling_resistance`` (F = c N); missing ones take ``params.contact``'s hardwood
-and wall values and 0. Every scene runs at the plant's step (``timing.plant_rate_hz``); the integrator is RK4 in free air
-and ``implicitfast`` where contact is possible (see :func:`integrator_for`).
+and wall values and 0. Every scene runs at the plant's step (``timing.plant_rate_hz``); the integrator is RK4 in
+free air and ``implicitfast`` where contact is possible (see :func:`integrator_for`).
 """
 
 from __future__ import annotations
@@ -95,7 +95,8 @@ def _world_xml(name: str, c: ContactParams) -> str:
         n = int(round(2 * GRAVEL_HALF_SIZE_M / c.gravel_cell_m)) + 1
         h = max(c.gravel_bump_height_m, 1e-6)
         return (f"<mujoco model='gravel'>{rr(crr, mu)}<asset>"
-                f'<hfield name="gravel" nrow="{n}" ncol="{n}" size="{GRAVEL_HALF_SIZE_M} {GRAVEL_HALF_SIZE_M} {h!r} 0.1"/>'
+                f'<hfield name="gravel" nrow="{n}" ncol="{n}" '
+                f'size="{GRAVEL_HALF_SIZE_M} {GRAVEL_HALF_SIZE_M} {h!r} 0.1"/>'
                 f"</asset><worldbody>"
                 f'<geom name="floor" type="hfield" hfield="gravel" '
                 f'solref="{ts!r} {dr!r}" rgba=".55 .5 .45 1"/></worldbody></mujoco>')
