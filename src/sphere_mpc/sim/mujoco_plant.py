@@ -38,8 +38,8 @@ from ..errors import ConfigError
 from ..model import plant as pm
 from ..model.plant import N_STATE, X_QUAT, X_ROTOR, X_SOC, actuation, battery_terminal, rotor_speed_from_duty
 from ..params import ContactParams
-from .backends import PlantBackend, PlantKind
 from .native import NATIVE_STEP_SIGNATURE
+from .plant_base import PlantBackend, PlantKind
 from .scenes import TOUCH_SENSOR, VEHICLE_BODY, build_scene, mujoco_module
 
 # ---- the step's context: int64 array of addresses --------------------------------------------------------------
