@@ -24,9 +24,7 @@ kept, so the data is never rebuilt mid-run).
 from __future__ import annotations
 
 import ctypes
-import glob
 import math
-import os
 
 import numba
 import numpy as np
@@ -40,7 +38,7 @@ from ..model.plant import N_STATE, X_QUAT, X_ROTOR, X_SOC, actuation, battery_te
 from ..params import ContactParams
 from .native import NATIVE_STEP_SIGNATURE
 from .plant_base import PlantBackend, PlantKind
-from .scenes import TOUCH_SENSOR, VEHICLE_BODY, build_scene, mujoco_module
+from .scenes import TOUCH_SENSOR, VEHICLE_BODY, build_scene, libmujoco, mujoco_module
 
 # ---- the step's context: int64 array of addresses --------------------------------------------------------------
 CX_MJ_STEP, CX_MODEL, CX_DATA, CX_QPOS, CX_QVEL, CX_CTRL, CX_XFRC, CX_TOUCH, CX_FLOATS, CX_CFRC = range(10)
@@ -250,14 +248,6 @@ def mujoco_plant_step(P_, n_p, x_, duty_, f_ext_, tau_ext_, wind_, dt, ctx):  # 
         x[X_SOC] = 0.0
 
 
-def _libmujoco() -> ctypes.CDLL:
-    mujoco = mujoco_module()
-    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
-    if not libs:  # pragma: no cover (the wheels ship it beside the bindings)
-        raise ConfigError("the contact backend cannot find MuJoCo's C library (libmujoco.so) in the mujoco package")
-    return ctypes.CDLL(libs[0])
-
-
 class MujocoBody(PlantBackend):
     """The caged vehicle on MuJoCo, in ``scene`` (``sim.scenes``: a shipped name or an MJCF file).
 
@@ -304,7 +294,7 @@ class MujocoBody(PlantBackend):
         reach = self.contact.cage_radius_m + abs(self.contact.cage_center_offset_m)
         mobility = 1.0 / P[pm.P_MASS] + reach * reach / min(P[pm.P_JX], P[pm.P_JY], P[pm.P_JZ])
         self.floats[FL_STICK_GAIN] = 0.5 / (mobility / self.plant_rate_hz)
-        self._lib = _libmujoco()
+        self._lib = libmujoco()
         step_addr = ctypes.cast(self._lib.mj_step, ctypes.c_void_p).value
         self.ctx = np.zeros(CX_LEN, dtype=np.int64)
         self.ctx[CX_MJ_STEP] = step_addr

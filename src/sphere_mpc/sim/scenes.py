@@ -25,8 +25,11 @@ free air and ``implicitfast`` where contact is possible (see :func:`integrator_f
 from __future__ import annotations
 
 import copy
+import ctypes
 import functools
+import glob
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,12 +54,41 @@ ROOM_HEIGHT_M = 3.0
 GRAVEL_HALF_SIZE_M = 30.0  # 60 m x 60 m: a 15 s run at 2-3 m/s stays on it from the centre
 
 
+#: MuJoCo's warnings of this process (its default handler appends them to MUJOCO_LOG.TXT in the working
+#: directory, a file nobody asked for; see :func:`mujoco_module`)
+MUJOCO_WARNINGS: list[str] = []
+_HOOKS: list = []  # keeps the ctypes callback alive
+
+
+def libmujoco() -> ctypes.CDLL:
+    """MuJoCo's C library (the one the Python bindings load, beside them in the package)."""
+    import mujoco
+
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
+    if not libs:  # pragma: no cover (the wheels ship it beside the bindings)
+        raise ConfigError("the contact backend cannot find MuJoCo's C library (libmujoco.so) in the mujoco package")
+    return ctypes.CDLL(libs[0])
+
+
+def _route_warnings() -> None:
+    """Send MuJoCo's warnings to :data:`MUJOCO_WARNINGS` instead of a log file in the working directory (errors
+    already raise Python exceptions in the bindings)."""
+    if _HOOKS:
+        return
+    callback = ctypes.CFUNCTYPE(None, ctypes.c_char_p)(
+        lambda msg: MUJOCO_WARNINGS.append(msg.decode(errors="replace") if msg else ""))
+    _HOOKS.append(callback)
+    ctypes.c_void_p.in_dll(libmujoco(), "mju_user_warning").value = ctypes.cast(callback, ctypes.c_void_p).value
+
+
 def mujoco_module():
-    """``import mujoco``, or a one-line ConfigError saying how to get it."""
+    """``import mujoco`` (its warnings routed to :data:`MUJOCO_WARNINGS`), or a one-line ConfigError saying how
+    to get it."""
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover (mujoco is a declared dependency)
         raise ConfigError(f"the contact backend needs MuJoCo (pip install 'mujoco>=4.0.1,<4.1'): {exc}") from None
+    _route_warnings()
     return mujoco
 
 
