@@ -99,3 +99,15 @@ def test_a_users_scene_with_a_floor_and_an_obstacle_runs_ground_roll(tmp_path, c
     weight_n = 1.277 * 9.80665
     assert 0.1 * weight_n < m["max_contact_force_n"] < 10 * weight_n
     assert m["final_error_deg"] < 3.0
+
+
+def test_mujoco_warnings_write_no_log_file_into_the_working_directory(tmp_path, capsys, monkeypatch):
+    # MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the current directory; a NaN in a scene's XML
+    # is such a warning (the scene is then refused in one line by our own range check)
+    scene = tmp_path / "nan.xml"
+    scene.write_text('<mujoco><custom><numeric name="rolling_resistance" data="nan"/></custom>'
+                     '<worldbody><geom type="plane" size="1 1 1"/></worldbody></mujoco>')
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = _run(["simulate", "--plant", "mujoco", "--scene", str(scene), "--duration-s", "0.1"], capsys)
+    assert rc == 2 and "rolling_resistance" in err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
