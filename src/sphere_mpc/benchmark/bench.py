@@ -18,15 +18,21 @@ What is timed (wall clock, ``time.perf_counter``, one core, OpenBLAS limited to 
 ``osqp_direct``    the same QP through OSQP's own interface (set up once, ``q`` updated): the other compiled
                    solver considered; DAQP was chosen by this measurement.
 ``closed_form``    the unconstrained first move ``K z`` (one matrix-vector product): the floor.
-``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID).
+``sim_*_rtf``      real-time factor of a 10 s closed-loop tracking simulation (PID, MPC-PID) on the rigid body.
+``sim_mujoco_*``   the same on the contact backend (``sim.mujoco_plant``): ``*_rtf_flat`` / ``*_rtf_gravel`` a 10 s
+                   ``ground-roll`` (10 deg roll step, the cage on the hardwood / gravel floor), ``pid_rtf_air`` the
+                   tracking flight in the ``air`` scene (the backend's own cost, no contact);
+                   ``*_ratio_to_rigid`` each over the same controller's rigid figure from this run;
+                   ``*_contact_fraction`` the share of plant steps in contact (the run did touch the floor).
 
-Statistics. The run is 7 rounds; each round times one pass of every controller over the same states
-(re-linearised: the first 3 rounds), a seventh of the reference QPs, the closed form and one simulation of
-each kind, so every quantity is sampled across the whole run. ``*_us_median`` and ``*_us_p99`` are over the states
-of each state's median over its passes: the cost distribution over states, with short bursts of load from
-other processes rejected. The same over every sample pooled is reported beside them (``*_pooled``). On this
-shared 2-core VM other tenants also make whole stretches of seconds to minutes 1.3-1.7x slower; no statistic
-rejects a stretch that covers the whole run: rerun, and read ``machine.load_average_*``.
+Statistics. The run is 7 rounds; each round times one pass of every controller over the same states (re-linearised:
+the first 3 rounds), a seventh of the reference QPs, the closed form and one simulation of each kind (rigid and
+contact backends side by side: their ratio is taken within one run), so every quantity is sampled across the whole
+run. ``*_us_median`` and ``*_us_p99`` are over the states of each state's median over its passes: the cost
+distribution over states, with short bursts of load from other processes rejected. The same over every sample
+pooled is reported beside them (``*_pooled``). On this shared 2-core VM other tenants also make whole stretches of
+seconds to minutes 1.3-1.7x slower; no statistic rejects a stretch that covers the whole run: rerun, and read
+``machine.load_average_*``.
 
 ``machine.daqp_build`` says which DAQP binary ran: ``make`` rebuilds it from source for x86-64-v3 (AVX2,
 FMA) when the CPU has it (``tools/build-daqp-for-host``), 1.6x faster per active-set iteration than
@@ -42,6 +48,7 @@ import os
 import platform
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -256,19 +263,38 @@ def _closed_form_times(mpc, instances, repeats: int) -> np.ndarray:
 
 
 class _SimRun:
-    """A 10 s closed-loop tracking simulation with one controller, to be timed (JIT warmed up here)."""
+    """A closed-loop simulation with one controller on one plant backend, to be timed (JIT and the scene's
+    compilation warmed up here). ``scene`` None: the compiled rigid body flying the 10 s tracking profile;
+    otherwise the contact backend in that scene flying ``kind`` (``ground-roll``: a 10 deg roll step while the
+    cage rests on the floor, in contact the whole run). A new backend per run, made outside the clock (what
+    ``simulate`` times includes binding it: the scene's data and the placement ray casts)."""
 
-    def __init__(self, params: Params, controller: str, duration_s: float) -> None:
+    def __init__(self, params: Params, controller: str, duration_s: float, scene: str | None = None,
+                 kind: str = "tracking") -> None:
         from ..control import make_controller
         from ..sim import Scenario, simulate
+        from ..sim.backends import make_plant_backend
 
-        self.params, self.controller, self.duration_s = params, controller, duration_s
+        self.params, self.controller, self.duration_s, self.scene = params, controller, duration_s, scene
         self._make, self._simulate = make_controller, simulate
-        simulate(params, make_controller(controller, params), Scenario(duration_s=0.2))  # JIT warm-up
-        self.scenario = Scenario(kind="tracking", duration_s=duration_s, seed=0)
+        self._plant = (lambda: None) if scene is None else (lambda: make_plant_backend("mujoco", params, scene))
+        extra = {"angle_deg": 10.0} if kind == "ground-roll" else {}
+        self.scenario = Scenario(kind=kind, duration_s=duration_s, seed=0, **extra)
+        simulate(params, make_controller(controller, params), replace(self.scenario, duration_s=0.2),
+                 plant=self._plant())  # JIT warm-up (and the scene compiled once, cached)
+        self.last = None
 
     def wall_s(self) -> float:
-        return self._simulate(self.params, self._make(self.controller, self.params), self.scenario).wall_time_s
+        plant = self._plant()
+        self.last = self._simulate(self.params, self._make(self.controller, self.params), self.scenario, plant=plant)
+        return self.last.wall_time_s
+
+
+#: the contact backend's runs (key suffix -> controller, scene, scenario kind)
+CONTACT_SIMS = {"mujoco_pid_rtf_flat": ("pid", "hardwood", "ground-roll"),
+                "mujoco_pid_rtf_gravel": ("pid", "gravel", "ground-roll"),
+                "mujoco_mpc_pid_rtf_flat": ("mpc-pid", "hardwood", "ground-roll"),
+                "mujoco_pid_rtf_air": ("pid", "air", "tracking")}
 
 
 def _machine() -> dict:
@@ -331,6 +357,7 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
         refs = {"cvxpy": (_CvxpyQP(mpc), inst_cvx), "cvxpy_default": (_CvxpyQP(mpc, tight=False), instances),
                 "osqp": (_OsqpQP(mpc), instances)}
     sims = {name: _SimRun(params, name, sim_s) for name in ("pid", "mpc-pid")}
+    sims.update({key: _SimRun(params, ctrl, sim_s, scene, kind) for key, (ctrl, scene, kind) in CONTACT_SIMS.items()})
     # Round robin: every quantity is sampled in every round, so a burst of load from other processes (on this
     # VM up to seconds long, 1.3-1.7x slower) biases all of them alike and few of any one's samples.
     steps: dict[str, list[np.ndarray]] = {"fixed": [], "daqp": [], "relin": []}
@@ -398,6 +425,17 @@ def run_bench(quick: bool = False, params: Params | None = None, samples: dict |
     # best run of each (the work is deterministic: other processes only ever add time)
     out["sim_pid_rtf"] = sim_s / min(sim_walls["pid"])
     out["sim_mpc_pid_rtf"] = sim_s / min(sim_walls["mpc-pid"])
+    # the contact backend, in the same rounds as the rigid runs above (so the same load biases both)
+    for key in CONTACT_SIMS:
+        out[f"sim_{key}"] = sim_s / min(sim_walls[key])
+        out[f"sim_{key}_contact_fraction"] = sims[key].last.counters.get("contact_fraction", 0.0)
+    # each controller's contact-backend speed over its rigid speed in this run (the rigid body flies the
+    # tracking profile, which it can; the contact runs roll on the floor): the cost of the cage
+    out["sim_mujoco_pid_ratio_to_rigid"] = out["sim_mujoco_pid_rtf_flat"] / out["sim_pid_rtf"]
+    out["sim_mujoco_pid_gravel_ratio_to_rigid"] = out["sim_mujoco_pid_rtf_gravel"] / out["sim_pid_rtf"]
+    out["sim_mujoco_mpc_pid_ratio_to_rigid"] = out["sim_mujoco_mpc_pid_rtf_flat"] / out["sim_mpc_pid_rtf"]
+    # the same tracking flight on both backends (air scene: no contact possible): the backend alone
+    out["sim_mujoco_pid_air_ratio_to_rigid"] = out["sim_mujoco_pid_rtf_air"] / out["sim_pid_rtf"]
     out["sim_duration_s"] = sim_s
     out["quick"] = quick
     out["machine"] = _machine()
@@ -486,6 +524,13 @@ def main(args) -> int:
                                   f"x{res['speedup_vs_cvxpy_daqp_every_cycle']:.0f})"),
             ("cycles with active rotor limits", f"{100 * res['qp_constrained_fraction']:.0f} %"),
             ("simulation RTF, PID / MPC-PID", f"{res['sim_pid_rtf']:.0f}x / {res['sim_mpc_pid_rtf']:.0f}x"),
+            ("  contact backend, PID hardwood / gravel", f"{res['sim_mujoco_pid_rtf_flat']:.0f}x / "
+                                                         f"{res['sim_mujoco_pid_rtf_gravel']:.0f}x (x"
+                                                         f"{res['sim_mujoco_pid_ratio_to_rigid']:.2f} of rigid)"),
+            ("  contact backend, MPC-PID hardwood", f"{res['sim_mujoco_mpc_pid_rtf_flat']:.0f}x (x"
+                                                    f"{res['sim_mujoco_mpc_pid_ratio_to_rigid']:.2f} of rigid)"),
+            ("  contact backend, PID tracking in air", f"{res['sim_mujoco_pid_rtf_air']:.0f}x (x"
+                                                       f"{res['sim_mujoco_pid_air_ratio_to_rigid']:.2f} of rigid)"),
             ("machine", f"{res['machine']['cpu']}, load average {res['machine']['load_average_at_start']}"),
             ("DAQP build", res["machine"]["daqp_build"])]
     width = max(len(r[0]) for r in rows)

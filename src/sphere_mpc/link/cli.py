@@ -56,6 +56,15 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --key: keep the replay protection's timestamps here across restarts "
                              "(default: KEY.signing-state.json beside the key file)")
     parser.add_argument("--params", metavar="FILE|NAME", help="parameter set or TOML file")
+    parser.add_argument("--plant", choices=("rigid", "mujoco"), default="rigid",
+                        help="plant backend: the compiled rigid body in free air (default), or the caged vehicle "
+                             "on MuJoCo in --scene")
+    parser.add_argument("--scene", metavar="NAME|FILE.xml", default=None,
+                        help="with --plant mujoco: air, lawn, hardwood, gravel, room, or an MJCF file "
+                             "(default air)")
+    parser.add_argument("--start", choices=("air", "ground"), default="air",
+                        help="air: hover level at 1 m (default); ground: at rest on the floor under the scene's "
+                             "origin (--plant mujoco), until the ground station's altitude hold lifts it")
     parser.add_argument("--failsafe-timeout-s", type=_finite_number, default=0.5,
                         help="no valid command for this long -> level and hold (default 0.5 s, at most 60 s)")
     parser.add_argument("--failsafe-descent-m-s", type=_finite_number, default=0.0,
@@ -78,7 +87,7 @@ MAX_FAILSAFE_TIMEOUT_S = 60.0
 def build_sitl(args: argparse.Namespace):
     """Validate ``args`` and build (SitlFlightController, description); raises ConfigError/LinkError."""
     from .security import default_signing_state_path, load_key
-    from .sitl import SitlConfig, SitlFlightController
+    from .sitl import SitlConfig, SitlFlightController, make_vehicle
     from .transport import SerialTransport, UdpTransport, parse_host_port
 
     if args.latency_ms < 0 or args.latency_ms > 10_000:
@@ -105,7 +114,10 @@ def build_sitl(args: argparse.Namespace):
     cfg = SitlConfig(params=params, key=key, latency_s=args.latency_ms / 1000.0, loss_probability=args.loss,
                      seed=args.seed, failsafe_timeout_s=args.failsafe_timeout_s,
                      failsafe_descent_m_s=args.failsafe_descent_m_s,
-                     log_dir=Path(args.log) if args.log else None, signing_state_path=state_path)
+                     log_dir=Path(args.log) if args.log else None, signing_state_path=state_path,
+                     plant=args.plant, scene=args.scene, start=args.start)
+    # the plant and its scene first: a bad scene is one line before any port or log is opened
+    vehicle = make_vehicle(cfg)
     if args.udp is not None:
         host, port = parse_host_port(args.udp, "--udp")
         transport = UdpTransport((host, port), allow_remote=args.allow_remote)
@@ -115,7 +127,7 @@ def build_sitl(args: argparse.Namespace):
         transport = SerialTransport(args.serial, baud)
         where = f"serial {args.serial} at {baud} baud"
     try:
-        sitl = SitlFlightController(cfg, transport)
+        sitl = SitlFlightController(cfg, transport, vehicle=vehicle)
     except BaseException:
         transport.close()
         raise
@@ -130,7 +142,7 @@ def run_sitl(args: argparse.Namespace) -> int:
         _eprint(prog, f"error: {exc}")
         return 2
     _sigterm_as_interrupt()
-    _eprint(prog, f"flight controller on {where}; hovering at {sitl.cfg.initial_z_m:g} m (Ctrl-C to stop)")
+    _eprint(prog, f"flight controller on {where}; {sitl.start_description()} (Ctrl-C to stop)")
     rc = 0
     try:
         sitl.run(duration_s=args.duration_s)

@@ -17,6 +17,12 @@ only gets telemetry (signing authenticates, it does not encrypt), from a separat
 so forged traffic cannot push an authenticated ground station out of the telemetry stream.
 
 Latency (one way, applied to both directions) and seeded loss are injected here, per frame.
+
+Plant: the compiled rigid body (free air), or the caged vehicle on the contact backend (``plant="mujoco"``) in a
+scene (``sim.scenes``: a shipped name or an MJCF file). It starts hovering level at ``initial_z_m`` (``start="air"``)
+or at rest on the floor under the scene's origin (``start="ground"``, the ``ground-roll`` placement); on the ground
+standby holds level with ``ground_thrust_fraction`` of the hover thrust (the floor carries the rest: the vehicle
+stays put) until the ground station takes control and its altitude hold lifts it to its own reference.
 """
 
 from __future__ import annotations
@@ -86,6 +92,10 @@ class SitlConfig:
     level_gain_per_s: float = 3.0  # hold law: body rate = -gain * angle
     level_rate_limit_rad_s: float = 1.0
     initial_z_m: float = 1.0
+    plant: str = "rigid"  # sim.backends name: "rigid" (free air) or "mujoco" (the cage in ``scene``)
+    scene: str | None = None  # sim.scenes name or MJCF file (the contact backend only); None: air
+    start: str = "air"  # "air": hover at initial_z_m; "ground": at rest on the floor under the scene's origin
+    ground_thrust_fraction: float = 0.5  # standby on the ground: share of the hover thrust (floor takes the rest)
     max_peers: int = 8  # authenticated (or, without a key, all) peers
     max_monitor_peers: int = 4  # unauthenticated peers when a key is set
     peer_timeout_s: float = 5.0
@@ -114,6 +124,9 @@ class SitlStats:
     injected_losses: int = 0
     send_errors: int = 0
     max_loop_lag_ms: float = 0.0
+    telemetry_overruns: int = 0  # telemetry released a whole period or more late (the loop fell behind)
+    plant_wall_s: float = 0.0  # wall time spent advancing the vehicle (plant + flight controller)
+    max_advance_ms: float = 0.0  # the longest single catch-up of the vehicle to the wall clock
     events: list[str] = field(default_factory=list)
 
     @property
@@ -129,15 +142,51 @@ class _Peer:
         self.authenticated = False
 
 
+START_MODES = ("air", "ground")
+
+
+def make_vehicle(config: SitlConfig):
+    """The SITL's vehicle (``sim.vehicle.VehicleSim``) on the configured plant, compiled and warmed up; raises
+    ConfigError in one line for a bad plant, scene or start (before any socket or log is opened)."""
+    from ..sim.backends import make_plant_backend
+    from ..sim.contact_scenarios import place
+    from ..sim.scenarios import Scenario
+    from ..sim.vehicle import VehicleSim
+
+    if config.start not in START_MODES:
+        raise ConfigError(f"unknown start '{config.start}' (known: {', '.join(START_MODES)})")
+    if config.plant not in ("rigid", "mujoco"):
+        raise ConfigError(f"plant '{config.plant}' cannot run in real time here (known: rigid, mujoco)")
+    if config.start == "ground" and config.plant != "mujoco":
+        raise ConfigError("--start ground needs the contact backend (--plant mujoco --scene NAME|FILE)")
+    if not 0.0 <= config.ground_thrust_fraction < 1.0:
+        raise ConfigError(f"ground thrust fraction must be in [0, 1), got {config.ground_thrust_fraction:g}")
+    params = config.params
+
+    def vehicle(seed: int, **kw):
+        backend = make_plant_backend(config.plant, params, config.scene)  # rigid + a non-air scene: refused
+        placement = None
+        if config.start == "ground":
+            on_floor = Scenario(kind="ground-roll", z_ref_m=config.initial_z_m)
+            placement = lambda b, x: place(b, x, on_floor)  # noqa: E731 - no floor under the origin: one line
+        return VehicleSim(params, seed=seed, initial_z_m=config.initial_z_m, backend=backend, placement=placement,
+                          **kw)
+
+    # compile (numba; the scene) and warm up on a throwaway vehicle, so the real-time clock starts on a warm loop
+    vehicle(config.seed, rate_gains=tuple(params.pid.rate_gains)).advance_to(0.05)
+    return vehicle(config.seed, rate_gains=tuple(params.pid.rate_gains), voltage_compensation=True)
+
+
 MAX_PARSERS = 64  # one framing state per sender address; least recently heard evicted beyond this
 
 
 class SitlFlightController:
     """See the module docstring. ``run()`` until ``stop()`` / Ctrl-C / a closed port; ``report()`` after."""
 
-    def __init__(self, config: SitlConfig, transport, clock=time.monotonic) -> None:
+    def __init__(self, config: SitlConfig, transport, clock=time.monotonic, vehicle=None) -> None:
+        """``vehicle``: from :func:`make_vehicle` (the command line builds it before opening the port); None:
+        built here."""
         from ..control.pid import AltitudeHold, tilt_compensate
-        from ..sim.vehicle import VehicleSim
 
         self.cfg = config
         self.params = config.params
@@ -146,10 +195,8 @@ class SitlFlightController:
         self._tilt_compensate = tilt_compensate
         self.rate_gains: list[PidGains] = list(self.params.pid.rate_gains)
         self.voltage_compensation = True
-        # compile (numba) and warm up on a throwaway vehicle, so the real-time clock starts on a warm loop
-        VehicleSim(self.params, seed=config.seed, rate_gains=tuple(self.rate_gains)).advance_to(0.05)
-        self.sim = VehicleSim(self.params, seed=config.seed, rate_gains=tuple(self.rate_gains),
-                              voltage_compensation=True, initial_z_m=config.initial_z_m)
+        self.sim = vehicle if vehicle is not None else make_vehicle(config)
+        self.on_ground = config.start == "ground"  # standby sits on the floor instead of hovering
         self.hold = AltitudeHold(self.params)
         self.encoder = Encoder(VEHICLE_SYSID, VEHICLE_COMPID, config.key, link_id=0)
         self._torque_scale = torque_scale_nm(self.params.vehicle)
@@ -172,7 +219,7 @@ class SitlFlightController:
         self.mode_since_s = 0.0
         self.last_command_s: float | None = None
         self.last_command = Command(CommandMode.RATES, np.zeros(3), self.params.vehicle.hover_thrust_n)
-        self.hold_z_m = config.initial_z_m
+        self.hold_z_m = self.sim.measurement().z_m if self.on_ground else config.initial_z_m
         self.hold_yaw_rad = 0.0
         self.failsafe_entry_times_s: list[float] = []
         self.failsafe_exit_times_s: list[float] = []
@@ -226,7 +273,7 @@ class SitlFlightController:
         now = self.now_s()
         next_telem = next_batt = next_hb = next_hold = now
         fd = self.transport.fileno()
-        self.event(now, "SITL started", f"hover at {self.cfg.initial_z_m:g} m", notify=False)
+        self.event(now, "SITL started", self.start_description(), notify=False)
         try:
             while not self._stop:
                 now = self.now_s()
@@ -245,7 +292,11 @@ class SitlFlightController:
                 now = self.now_s()
                 self._receive(now, bool(ready))
                 # the plant reaches "now" before anything that arrived is applied
+                a0 = time.perf_counter()
                 self.sim.advance_to(now)
+                spent = time.perf_counter() - a0
+                self.stats.plant_wall_s += spent
+                self.stats.max_advance_ms = max(self.stats.max_advance_ms, spent * 1000.0)
                 self.sim.drain_log()
                 for frame, peer in self.rx.pop_due(now):
                     self._handle(frame, peer, now)
@@ -257,6 +308,7 @@ class SitlFlightController:
                 if now >= next_telem:
                     lag_ms = (now - next_telem) * 1000.0
                     self.stats.max_loop_lag_ms = max(self.stats.max_loop_lag_ms, lag_ms)
+                    self.stats.telemetry_overruns += lag_ms >= period * 1000.0
                     self._send_telemetry(now, lag_ms)
                     next_telem = _next_deadline(next_telem, period, now)
                 if now >= next_batt:
@@ -519,8 +571,20 @@ class SitlFlightController:
         k, lim = self.cfg.level_gain_per_s, self.cfg.level_rate_limit_rad_s
         yaw_err = (self.hold_yaw_rad - m.euler_rad[2] + math.pi) % (2 * math.pi) - math.pi
         rates = np.clip(np.array([-k * m.euler_rad[0], -k * m.euler_rad[1], k * yaw_err]), -lim, lim)
-        thrust = self.hold.update(z_ref_m, m)
+        if self.on_ground and self.mode is SitlMode.STANDBY:
+            # waiting on the floor: an altitude hold at the resting height would hover it a hair above the floor
+            hover = self.params.vehicle.hover_thrust_n
+            thrust = self._tilt_compensate(self.params, self.cfg.ground_thrust_fraction * hover,
+                                           float(m.euler_rad[0]), float(m.euler_rad[1]))
+        else:
+            thrust = self.hold.update(z_ref_m, m)
         return Command(CommandMode.RATES, rates, thrust)
+
+    def start_description(self) -> str:
+        plant = self.cfg.plant if self.cfg.plant == "rigid" else f"{self.cfg.plant}, scene {self.cfg.scene or 'air'}"
+        where = (f"on the ground at z {self.hold_z_m:.3f} m" if self.on_ground
+                 else f"hover at {self.cfg.initial_z_m:g} m")
+        return f"{where} ({plant})"
 
     def _fly_hold(self, now: float) -> None:
         m = self.sim.measurement()
@@ -587,6 +651,13 @@ class SitlFlightController:
             "msgs_dropped_injected": self.rx.dropped + self.tx.dropped,
             "send_errors": s.send_errors,
             "max_loop_lag_ms": s.max_loop_lag_ms,
+            "telemetry_overruns": s.telemetry_overruns,
+            "max_advance_ms": s.max_advance_ms,
+            # share of the wall clock spent integrating the vehicle: below 1 it keeps real time
+            "plant_load": s.plant_wall_s / max(self.now_s(), 1e-9),
+            "plant": self.cfg.plant,
+            "scene": (self.cfg.scene or "air") if self.cfg.plant == "mujoco" else "air",
+            "start": self.cfg.start,
             "latency_ms": self.cfg.latency_s * 1000.0,
             "loss": self.cfg.loss_probability,
             "peers": len(self.peers),
@@ -595,6 +666,7 @@ class SitlFlightController:
             "voltage_compensation": self.voltage_compensation,
             "events": s.events[-50:],
         }
+        out.update(self.sim.backend.stats())  # the contact backend: contact_fraction, max_contact_force_n
         if self.verifier is not None:
             out["signature_verdicts"] = dict(self.verifier.counts)
         return out
