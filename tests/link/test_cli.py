@@ -76,6 +76,8 @@ def test_non_loopback_needs_allow_remote(capsys):
     ["fly", "--connect", "tcp:127.0.0.1:5"],
     ["fly", "--connect", "udp:127.0.0.1:5", "--duration-s", "-1"],
     ["fly", "--connect", "udp:127.0.0.1:5", "--controller", "pid", "--no-preview"],  # the PID has no preview
+    ["fly", "--connect", "udp:127.0.0.1:5", "--thrust-fraction", "0.5"],  # ground-roll only
+    ["fly", "--connect", "udp:127.0.0.1:5", "--scenario", "ground-roll", "--thrust-fraction", "3"],
 ])
 def test_bad_values(capsys, argv):
     assert main(argv) == 2

@@ -73,6 +73,25 @@ def test_ground_start_rests_on_the_floor_then_the_ground_station_lifts_it():
         stop_sitl(sitl, th)
 
 
+def test_live_ground_roll_holds_the_tilt_and_rolls_the_cage_along_the_floor():
+    sitl, th, client = _udp_pair(plant="mujoco", scene="hardwood", start="ground")
+    try:
+        c = PARAMS.contact
+        rest_z_m = c.cage_radius_m - c.cage_center_offset_m
+        res = _fly(client, "pid", Scenario(kind="ground-roll", axis="roll", angle_deg=10.0, step_time_s=0.5,
+                                           duration_s=3.0))
+        assert res["stop_reason"] == "completed"
+        x = sitl.sim.true_state()
+        assert abs(math.degrees(sitl.sim.true_euler()[0]) - 10.0) < 1.5
+        # 0.8 of the weight carried by the rotors: the cage stays on the floor ...
+        assert x[st.X_Z] == pytest.approx(rest_z_m, abs=0.01)
+        assert sitl.report()["contact_fraction"] > 0.9
+        # ... and the thrust tilted by +10 deg roll (body z towards -y) pushes it along -y
+        assert x[st.X_POS + 1] < -0.1 and x[st.X_VEL + 1] < 0.0
+    finally:
+        stop_sitl(sitl, th)
+
+
 @pytest.mark.parametrize("extra, expect", [
     (["--scene", "hardwood"], "needs --plant mujoco"),
     (["--plant", "mujoco", "--scene", "moon"], "unknown scene 'moon'"),

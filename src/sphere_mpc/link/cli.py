@@ -175,7 +175,12 @@ def add_fly_arguments(parser: argparse.ArgumentParser) -> None:
     # the link carries body-rate setpoints (SET_ATTITUDE_TARGET) to the vehicle's rate loop
     parser.add_argument("--controller", choices=registry.names(CommandMode.RATES), default="mpc-pid",
                         help="outer controller (those that command body rates)")
-    parser.add_argument("--scenario", choices=("hover", "step", "tracking", "disturbance"), default="step")
+    parser.add_argument("--scenario", choices=("hover", "step", "tracking", "disturbance", "ground-roll"),
+                        default="step", help="ground-roll: the attitude step with the collective thrust at "
+                                             "--thrust-fraction of the hover thrust instead of the altitude hold "
+                                             "(for a vehicle on the floor: sitl --plant mujoco --start ground)")
+    parser.add_argument("--thrust-fraction", type=_finite_number, default=None,
+                        help="ground-roll: share of the hover thrust, tilt-compensated (default 0.8)")
     parser.add_argument("--angle-deg", type=_finite_number, default=30.0)
     parser.add_argument("--axis", choices=("roll", "pitch", "yaw"), default="roll")
     parser.add_argument("--duration-s", type=_finite_number, default=5.0)
@@ -203,8 +208,10 @@ def build_fly(args: argparse.Namespace):
     if args.connect_timeout_s <= 0:
         raise ConfigError("--connect-timeout-s must be > 0")
     params = load_params_reporting_warnings(args.params)
+    if args.thrust_fraction is not None and args.scenario != "ground-roll":
+        raise ConfigError("--thrust-fraction applies to --scenario ground-roll only")
     scenario = Scenario(kind=args.scenario, axis=args.axis, angle_deg=args.angle_deg, duration_s=args.duration_s,
-                        seed=args.seed)
+                        seed=args.seed, thrust_fraction=args.thrust_fraction)
     key = load_key(args.key) if args.key else None
     if params.mpc.max_solve_time_s is None:  # real time: a step slower than 80 % of the period is a time-out
         params = replace(params, mpc=replace(params.mpc, max_solve_time_s=0.8 / params.timing.outer_rate_hz))

@@ -52,6 +52,7 @@ from ..control.base import MAX_INPUT_DELAY_S, Command, CommandMode, Controller, 
 from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
+from ..sim.contact_scenarios import commanded_thrust
 from .csvlog import CsvLog
 from .liveview import Snapshot
 from .security import SignatureVerifier, Verdict
@@ -420,6 +421,7 @@ class GroundStation:
             self.controller.set_input_delay(self._input_delay_s)
         hover = self.params.vehicle.hover_thrust_n
         rotor_max_n = self.params.vehicle.rotor_thrust_max_n
+        thrust_share = sc.effective_thrust_fraction is not None
         last_cmd = Command(CommandMode.RATES, np.zeros(3), hover)
         t_rec: list[float] = []
         ref_rec: list[np.ndarray] = []
@@ -470,6 +472,8 @@ class GroundStation:
                     cmd = self.controller.update(t_flight, meas, ctrl_ref)
                     solve_s = time.perf_counter() - c0
                     self.stats.solve_times_s.append(solve_s)
+                    if thrust_share:  # ground-roll: the scenario's share of the weight, not the altitude hold's
+                        cmd = commanded_thrust(self.params, sc, cmd, meas.euler_rad)
                     cmd, replaced = safe_command(self.params, cmd)
                     self.stats.unsafe_commands += replaced
                     if cmd.mode != CommandMode.RATES:
