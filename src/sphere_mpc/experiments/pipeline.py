@@ -25,7 +25,9 @@ from .report import Figure, Report, Section, Table, claims_section, figure_png, 
 from .runner import Executor, RunStats, Trial, TrialStore, code_fingerprint, run_trials
 from .studies import (
     ARPI_DEFINITION,
+    SECTION_V,
     SEED_ARPI,
+    SEED_SECTION_V,
     SEED_SINGLE,
     SEED_TABLE4,
     SIM_OVERRIDES,
@@ -193,6 +195,8 @@ def run_pipeline(
             st["loss"] = LossStudy(ctx, p)
             st["voltage"] = VoltageStudy(ctx, p)
             st["suppression"] = SuppressionStudy(ctx, p)
+            for cls in SECTION_V:  # section V on the contact vehicle (MuJoCo plant)
+                st[cls.name] = cls(ctx, p)
         per_set[p.name] = st
         ordered += list(st.values())
     trial_lists = [s.trials() for s in ordered]
@@ -207,7 +211,8 @@ def run_pipeline(
     wall = time.perf_counter() - t0
 
     main = ctx.main
-    order = ["step", "disturbance", "suppression", "collision", "delay", "loss", "table4", "arpi", "voltage"]
+    order = ["step", "disturbance", "suppression", "collision", "delay", "loss", "table4", "arpi", "voltage",
+             *(cls.name for cls in SECTION_V)]
     sections: list[Section] = []
     claims_sec = claims_section(claims)
     sections.append(claims_sec)
@@ -222,6 +227,7 @@ def run_pipeline(
         "arpi": [SEED_ARPI, SEED_ARPI + cfg.arpi_trials - 1],
         "single_trial_figures": SEED_SINGLE,
         "claim_studies": [SEED_SINGLE, SEED_SINGLE + cfg.claim_seeds - 1],
+        "section_v": SEED_SECTION_V,
         "tuning_training": list(cfg.tune_seeds),
         "optuna_sampler": cfg.tune_seed,
     }
@@ -263,7 +269,9 @@ def run_pipeline(
     intro = [
         f"sphere-mpc {__version__} reproduction of the simulation study of the paper (sections IV-V, "
         "Figs. 5-9 "
-        f"and 18, Table IV) on parameter set '{main.name}'"
+        "and 18, Table IV) and of its real-world experiments (section V: Fig. 12, Fig. 13, Fig. 14, Fig. 15, "
+        "Fig. 16, Fig. 17 and Fig. 18, simulated on the contact vehicle: the caged body on the MuJoCo plant "
+        f"backend, rolling on hardwood, lawn and gravel) on parameter set '{main.name}'"
         + (
             f", with Table IV and the claims also on '{sets[1].name}' (Table II as printed)"
             if len(sets) > 1

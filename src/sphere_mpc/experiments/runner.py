@@ -1,12 +1,13 @@
 """The trial engine: independent, seeded, content-addressed trials, run locally or on a Dask cluster.
 
-A :class:`Trial` is plain data (the full parameter set, the controller and its switches, the scenario and
-the seed). Its key is the SHA-256 of a canonical JSON of that configuration plus the package version, so a
-finished trial is found again whatever executor ran it. Each finished trial is stored as one JSON file
-``DIR/trials/<key[:2]>/<key>.json``, written atomically (a temporary file in the same folder, then
-``os.replace``): a killed run leaves no half-written file under a final name, and a rerun loads every
-finished trial instead of recomputing it (:class:`RunStats` counts both). A killed writer's temporary file is
-removed by the next run, at its start, while it holds the folder's lock (``experiments/cli.py``).
+A :class:`Trial` is plain data (the full parameter set, the controller and its switches, the scenario, the
+seed, and the plant backend and scene by name). Its key is the SHA-256 of a canonical JSON of that
+configuration plus the package version, so a finished trial is found again whatever executor ran it. Each
+finished trial is stored as one JSON file ``DIR/trials/<key[:2]>/<key>.json``, written atomically (a
+temporary file in the same folder, then ``os.replace``): a killed run leaves no half-written file under a
+final name, and a rerun loads every finished trial instead of recomputing it (:class:`RunStats` counts both).
+A killed writer's temporary file is removed by the next run, at its start, while it holds the folder's lock
+(``experiments/cli.py``).
 
 Executors: local worker processes (``ProcessPoolExecutor``, one per core by default, started under
 :func:`deterministic_env`), an existing Dask distributed scheduler (``tcp://HOST:PORT``), or in-process
@@ -66,6 +67,10 @@ class Trial:
     seed: int = 0
     series: bool = False  # also return (downsampled) time series
     fn: str = SIM_TRIAL_FN
+    #: the plant backend (``sim.backends.PLANT_BACKENDS``) and its scene (``sim.scenes``; None: free air), built
+    #: on the worker: names only, so the trial stays plain data
+    plant: str = "rigid"
+    scene: str | None = None
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the result, as plain JSON-able data."""

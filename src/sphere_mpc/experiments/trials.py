@@ -1,7 +1,8 @@
 """The real trial function: one closed-loop simulation from a :class:`~.runner.Trial`, reduced to numbers.
 
 Runs on any worker (local process or Dask): it imports the simulator and controllers lazily, rebuilds the
-parameter set from the trial's plain TOML-form dictionary, and returns plain JSON data: the metrics of
+parameter set from the trial's plain TOML-form dictionary and the plant backend from its name and scene
+(``sim.backends.make_plant_backend``), and returns plain JSON data: the metrics of
 ``SimResult.metrics()``, study-specific numbers (disturbance peak deviation and recovery time) and, when
 ``trial.series`` is set, a downsampled time series for the figures.
 """
@@ -98,13 +99,17 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
     """Simulate ``trial`` and reduce it to numbers (the shipped studies' trial function)."""
     from ..control import make_controller
     from ..sim import StopReason, simulate
+    from ..sim.backends import CONTACT_BACKENDS, make_plant_backend
 
     params = trial_params(trial)
     scenario = build_scenario(trial.scenario, trial.seed)
     out: dict[str, Any] = {"ok": True}
+    contact = trial.plant in CONTACT_BACKENDS
     try:
         controller = make_controller(trial.controller, params, **dict(trial.switches))
-        res = simulate(params, controller, scenario)
+        # a new backend per run, built here on the worker from its name (the trial carries names only)
+        plant = make_plant_backend(trial.plant, params, trial.scene) if trial.plant != "rigid" or trial.scene else None
+        res = simulate(params, controller, scenario, plant=plant)
     except SphereMpcError as exc:  # a diverged or failed run is a result, not a crash
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
     stop = res.stop_reason
@@ -140,11 +145,21 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
         z = np.asarray(res.z_m, dtype=float)
         if z.size:
             out["altitude_drift_m"] = _json_number(float(np.max(np.abs(z - z[0]))))
+    if contact:
+        for k in ("contact_fraction", "max_contact_force_n"):
+            if k in res.counters:
+                out[k] = _json_number(_finite_or_nan(res.counters[k]))
+        xy = np.stack([res.column("x_m"), res.column("y_m")], axis=1) if len(t) else np.zeros((0, 2))
+        if len(xy):
+            out["ground_distance_m"] = _json_number(float(np.hypot(*(xy[-1] - xy[0]))))
     if trial.series:
         idx = _downsample(np.arange(len(t)), SERIES_POINTS)
         series = {"t_s": t[idx], "angle_deg": ang[idx], "ref_deg": ref[idx], "rate_deg_s": rate[idx],
                   "z_m": np.asarray(res.z_m, dtype=float)[idx]}
         if hasattr(res, "voltage_v"):
             series["voltage_v"] = np.asarray(res.voltage_v, dtype=float)[idx]
+        if contact:  # where the cage went on the ground (the contact studies' skid speed)
+            series["x_m"] = np.asarray(res.column("x_m"), dtype=float)[idx]
+            series["y_m"] = np.asarray(res.column("y_m"), dtype=float)[idx]
         out["series"] = {k: [_json_number(float(x)) for x in v] for k, v in series.items()}
     return out

@@ -158,6 +158,9 @@ def make_trial(
     scenario: Mapping[str, Any],
     seed: int,
     series: bool = False,
+    *,
+    plant: str = "rigid",
+    scene: str | None = None,
 ) -> Trial:
     return Trial(
         study=study,
@@ -169,6 +172,8 @@ def make_trial(
         scenario=dict(scenario),
         seed=seed,
         series=series,
+        plant=plant,
+        scene=scene,
     )
 
 

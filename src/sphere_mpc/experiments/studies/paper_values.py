@@ -26,3 +26,13 @@ PAPER_FIG9_OVERSHOOT_BOUND_DEG = 1.0
 def paper_table4_rows_mpc_pid_lower() -> int:
     """Rows of the paper's Table IV in which MPC-PID's mean RMSE is below its PID's (all of them)."""
     return sum(1 for (mpc_pid, _), (pid, _) in PAPER_TABLE4.values() if mpc_pid < pid)
+
+#: Section V (real-world experiments on the caged vehicle), the numbers its text quotes:
+#: Fig. 14 "significant changes in state (30°)"
+PAPER_FIG14_ATTITUDE_CHANGE_DEG = 30.0
+#: Fig. 15 "a notable reduction of 1.5 seconds in the time required to revert to the initial angle"
+PAPER_FIG15_SOONER_S = 1.5
+#: Fig. 17 "the desired angles are 12° on the lawn, 10° on hardwood flooring, and 15° on gravel"
+PAPER_FIG17_TARGETS_DEG: dict[str, float] = {"lawn": 12.0, "hardwood": 10.0, "gravel": 15.0}
+#: Fig. 18 counts "approximately 50 experiments"
+PAPER_FIG18_EXPERIMENTS = 50

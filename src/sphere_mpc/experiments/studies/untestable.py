@@ -6,17 +6,14 @@ from typing import Any
 
 from .common import not_testable_row
 
-CONTACT = ("needs the ground-contact (rolling) vehicle of the paper's section V, which this simulation does not "
-           "model (another issue)")
-
-#: (claim, paper ref, paper says, why, what would make it testable)
+#: (claim, paper ref, paper says, why, what would make it testable). Fig. 17 (three surfaces) moved to the
+#: section-V studies once the contact vehicle existed (issue 11: :mod:`.section_v_surfaces`).
 UNTESTABLE: tuple[tuple[str, str, str, str, str], ...] = (
-    ("Fig. 17: MPC-PID keeps tracking its targets on lawn, hardwood and gravel", "V.D, Fig. 17",
-     "12° (lawn), 10° (hardwood), 15° (gravel) tracked well", f"not tested: {CONTACT}",
-     "a contact model of the sphere on the ground with per-surface friction and rolling resistance"),
     ("The spherical shell improves ground-collision cushioning", "V, Figs. 10-11", "design claim",
-     f"not tested: {CONTACT}; the shell's compliance is not modelled either",
-     "a contact model with the shell's stiffness and damping"),
+     "not tested: the contact vehicle's cage touches through a contact of one fixed softness (params [contact] "
+     "cage_time_constant_s, cage_damping_ratio), the same with or without a shell; the shell's own compliance "
+     "(carbon fibre) and a shell-less vehicle to compare with are not modelled",
+     "a model of the shell's stiffness and damping and of the vehicle without it"),
 )
 
 
