@@ -107,9 +107,10 @@ def run_sim_trial(trial: Trial) -> dict[str, Any]:
     contact = trial.plant in CONTACT_BACKENDS
     try:
         controller = make_controller(trial.controller, params, **dict(trial.switches))
-        # a new backend per run, built here on the worker from its name (the trial carries names only)
-        plant = make_plant_backend(trial.plant, params, trial.scene) if trial.plant != "rigid" or trial.scene else None
-        res = simulate(params, controller, scenario, plant=plant)
+        if trial.plant == "rigid" and trial.scene is None:  # the default body (the call every study made before)
+            res = simulate(params, controller, scenario)
+        else:  # a new backend per run, built here on the worker from its name (the trial carries names only)
+            res = simulate(params, controller, scenario, plant=make_plant_backend(trial.plant, params, trial.scene))
     except SphereMpcError as exc:  # a diverged or failed run is a result, not a crash
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
     stop = res.stop_reason

@@ -56,9 +56,9 @@ SCENE_TITLES = {"lawn": "lawn", "hardwood": "hardwood", "gravel": "gravel", "roo
 
 
 def n_seeds(quick: bool, claim_seeds: int) -> int:
-    """Seeds per controller and condition: 3 in a quick run (the fewest a paired interval takes), else up to 10
+    """Seeds per controller and condition: 4 in a quick run (a paired interval takes 3), else up to 10
     (the contact plant is 3-10 times slower than the rigid body, so the section is sized below the others)."""
-    return 3 if quick else min(claim_seeds, 10)
+    return 4 if quick else min(claim_seeds, 10)
 
 
 # ---- metrics read from a run's series (pure functions of arrays: tested against analytic signals) -------------
@@ -171,12 +171,12 @@ class SectionVStudy(Study):
 
 def runs_figure(name: str, title: str, caption: str, runs: Mapping[tuple[str, str], Sequence[Any]],
                 rows: Sequence[str], cols: Sequence[str], *, ylabel: str = "roll (deg)",
-                reference: bool = True) -> Figure:
+                reference: bool = True, sharey: bool = True) -> Figure:
     """Panels side by side (a row per case, a column per controller or condition): every seed's angle (the first
-    one bold) and the reference."""
+    one bold) and the reference; ``sharey`` False where one column's runs dwarf the others (a lost attitude)."""
     plt = _plt()
     fig, axes = plt.subplots(len(rows), len(cols), figsize=(3.5 * len(cols), 2.7 * len(rows)), squeeze=False,
-                             sharey="row", sharex=True)
+                             sharey="row" if sharey else False, sharex=True)
     for i, row in enumerate(rows):
         for j, col in enumerate(cols):
             ax = axes[i][j]

@@ -245,8 +245,9 @@ class ContactTorqueStudy(SectionVStudy):
         sec.tables.append(table("contact_torque", "Sustained contact torque while skidding", rows,
                                 "Means over seeds."))
         sec.figures.append(runs_figure("contact_torque", "Skidding with the attitude held",
-                                       "A row per surface; all seeds (the first bold).", runs, list(self.cases),
-                                       [s.label for s in self.specs]))
+                                       "A row per surface; all seeds (the first bold); each panel its own scale "
+                                       "(a lost attitude spans ±180°).", runs, list(self.cases),
+                                       [s.label for s in self.specs], sharey=False))
         return sec
 
     def _pooled(self, a_label: str, b_label: str) -> tuple[list[float], list[float]]:
