@@ -29,7 +29,7 @@ from sphere_mpc.experiments.studies import PAPER_TABLE4, TABLE4_ROWS, StudyConfi
 
 TINY = StudyConfig(quick=True, table4_trials=2, arpi_trials=2, tracking_s=2.0, step_s=1.2, disturbance_s=1.5,
                    voltage_s=2.0, delay_steps=(0, 5), tune_budget=2, tune_batch=2, tune_seeds=(1,), claim_seeds=3,
-                   collision_s=2.0, loss_rates=(0.0, 0.3))
+                   collision_s=2.0, loss_rates=(0.0, 0.3), section_v=False)  # section V: test_section_v.py
 
 
 def _tables(d: Path) -> dict[str, bytes]:
@@ -154,7 +154,7 @@ def test_params_file_is_the_main_set_and_printed_back(tmp_path):
     f = tmp_path / "heavy.toml"
     f.write_text('base = "paper-corrected"\nname = "heavy"\n[vehicle]\nmass_kg = 1.4\n')
     cfg = StudyConfig(quick=True, table4_trials=1, arpi_trials=1, tracking_s=1.0, step_s=1.0, disturbance_s=1.5,
-                      voltage_s=1.0, delay_steps=(0,), tune_budget=1, tune_batch=1, tune_seeds=(1,))
+                      voltage_s=1.0, delay_steps=(0,), tune_budget=1, tune_batch=1, tune_seeds=(1,), section_v=False)
     with ProcessExecutor(2) as ex:
         run_pipeline(tmp_path / "r", cfg, str(f), ex, progress=False)
     m = json.loads((tmp_path / "r" / "manifest.json").read_text())

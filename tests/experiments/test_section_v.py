@@ -13,7 +13,7 @@ import pytest
 
 from sphere_mpc.experiments import stats
 from sphere_mpc.experiments.report import Report, claims_section, write_report
-from sphere_mpc.experiments.runner import InlineExecutor, Trial, TrialStore, run_trials
+from sphere_mpc.experiments.runner import ProcessExecutor, Trial, TrialStore, make_executor, run_trials
 from sphere_mpc.experiments.studies import SECTION_V, Context, StudyConfig, claims_rows
 from sphere_mpc.experiments.studies.common import paired_claim
 from sphere_mpc.experiments.studies.section_v import ground_speed_m_s, onset_s, return_time_s, window_errors
@@ -106,7 +106,8 @@ def section_v_run(tmp_path_factory):
     lists = {n: s.trials() for n, s in studies.items()}
     out = tmp_path_factory.mktemp("section_v")
     flat = [t for tl in lists.values() for t in tl]
-    results = run_trials(flat, TrialStore(out), InlineExecutor(), progress=False)
+    with ProcessExecutor(2) as ex:  # workers under the deterministic environment, as in a real run
+        results = run_trials(flat, TrialStore(out), ex, progress=False)
     sections, k = [], 0
     for n, s in studies.items():
         sections.append(s.summary(results[k:k + len(lists[n])]))
@@ -114,6 +115,22 @@ def section_v_run(tmp_path_factory):
     claims = claims_rows({p.name: studies})
     write_report(Report("t", [], [claims_section(claims), *sections], {}), out)
     return out, lists, flat, results, claims
+
+
+def test_contact_trials_give_identical_results_on_dask(section_v_run, tmp_path, dask_cluster):
+    """A trial names its plant and scene; a Dask worker builds the MuJoCo backend itself and gets the same numbers
+    (one trial per study: tracking, pushes, delay, each surface, ARPI, a lost attitude)."""
+    _, _, flat, results, _ = section_v_run
+    pick, seen = [], set()
+    for i, t in enumerate(flat):
+        if (t.study, t.scene) not in seen:
+            seen.add((t.study, t.scene))
+            pick.append(i)
+    lost = next(i for i, t in enumerate(flat) if t.study == "contact_torque" and t.controller == "mpc-offset-free")
+    pick.append(lost)
+    with make_executor(scheduler=dask_cluster.scheduler_address) as ex:
+        again = run_trials([flat[i] for i in pick], TrialStore(tmp_path), ex, progress=False)
+    assert again == [results[i] for i in pick]
 
 
 def test_trials_are_plain_data_naming_the_contact_plant_and_scene(section_v_run):

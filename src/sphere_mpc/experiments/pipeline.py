@@ -195,7 +195,7 @@ def run_pipeline(
             st["loss"] = LossStudy(ctx, p)
             st["voltage"] = VoltageStudy(ctx, p)
             st["suppression"] = SuppressionStudy(ctx, p)
-            for cls in SECTION_V:  # section V on the contact vehicle (MuJoCo plant)
+            for cls in SECTION_V if cfg.section_v else ():  # section V on the contact vehicle (MuJoCo plant)
                 st[cls.name] = cls(ctx, p)
         per_set[p.name] = st
         ordered += list(st.values())

@@ -88,6 +88,9 @@ class StudyConfig:
     collision_rate_deg_s: float = 260.0  # Fig. 14: turns the attitude by 30 deg (measured, MPC-PID, paper-corrected)
     collision_s: float = 8.0  # long enough for the slowest (PID under delay, ~4.3 s) to return: no censoring
     loss_rates: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
+    #: section V (Figs. 12-18) on the contact vehicle (MuJoCo plant); off only where a test of something else
+    #: would pay for its ~170 trials
+    section_v: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict

@@ -56,9 +56,9 @@ SCENE_TITLES = {"lawn": "lawn", "hardwood": "hardwood", "gravel": "gravel", "roo
 
 
 def n_seeds(quick: bool, claim_seeds: int) -> int:
-    """Seeds per controller and condition: 4 in a quick run (a paired interval takes 3), else up to 10
-    (the contact plant is 3-10 times slower than the rigid body, so the section is sized below the others)."""
-    return 4 if quick else min(claim_seeds, 10)
+    """Seeds per controller and condition: the claim studies' count, at most 4 in a quick run and 10 in a full
+    one (the contact plant is slower than the rigid body: docs/section-v.md), at least 3 (a paired interval)."""
+    return max(3, min(claim_seeds, 4 if quick else 10))
 
 
 # ---- metrics read from a run's series (pure functions of arrays: tested against analytic signals) -------------
@@ -282,8 +282,8 @@ PUSH_TIME_S = 1.0
 PUSH_DURATION_S = 0.1
 #: Fig. 13's push: a horizontal force on the top of the cage (N, over PUSH_DURATION_S); a few degrees of roll
 PUSH_FORCE_N = 2.5
-#: Fig. 14's push, calibrated once so that MPC-PID's peak roll change on hardwood is about 30° (the table shows
-#: the measured peak of this run)
+#: Fig. 14's push, calibrated once so that MPC-PID's peak roll change on hardwood is about 30° (docs/section-v.md;
+#: the table shows the peak of each run, and a test checks the calibration still holds)
 LARGE_PUSH_FORCE_N = 5.75
 
 
