@@ -9,8 +9,8 @@ Those stay ``model.plant.actuation`` (shared with every backend). One plant step
    rigid-body-dependent terms, drag and gyroscopic torque, are evaluated at the step's start and held);
 2. that wrench goes to MuJoCo as a body-frame force along +z and three body-frame torques (site actuators,
    which turn with the body inside MuJoCo's integrator) and the world-frame force (drag, external pushes) plus
-   the rolling resistance ``c N R`` (against the cage's rolling, ``N`` from the touch sensor) as
-   ``xfrc_applied``;
+   the cage's Coulomb friction and rolling resistance (:func:`contact_forces`: MuJoCo's own contacts are
+   frictionless, see ``sim.scenes``) as ``xfrc_applied``;
 3. ``mj_step``; the rigid part of the state is copied back (MuJoCo's free joint: position and world
    velocity of the centre of mass, quaternion body->world [w, x, y, z], body-frame angular velocity: the same
    layout as ``model.state``).
