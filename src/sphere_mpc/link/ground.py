@@ -52,7 +52,7 @@ from ..control.base import MAX_INPUT_DELAY_S, Command, CommandMode, Controller, 
 from ..control.safety import safe_command
 from ..errors import ConfigError, LinkError
 from ..params import Params
-from ..sim.contact_scenarios import commanded_thrust
+from ..sim.contact_scenarios import commanded_thrust, ground_reference
 from .csvlog import CsvLog
 from .liveview import Snapshot
 from .security import SignatureVerifier, Verdict
@@ -422,6 +422,7 @@ class GroundStation:
         hover = self.params.vehicle.hover_thrust_n
         rotor_max_n = self.params.vehicle.rotor_thrust_max_n
         thrust_share = sc.effective_thrust_fraction is not None
+        ground_pending = sc.kind == "ground-roll"  # hold the altitude of the first measurement (the floor's)
         last_cmd = Command(CommandMode.RATES, np.zeros(3), hover)
         t_rec: list[float] = []
         ref_rec: list[np.ndarray] = []
@@ -468,6 +469,10 @@ class GroundStation:
                     cmd = Command(CommandMode.RATES, np.zeros(3), last_cmd.thrust_n)
                 else:
                     self.stats.predicted_cycles += state is TelemetryState.PREDICTED
+                    if ground_pending:
+                        sc, ground_pending = ground_reference(sc, meas.z_m), False
+                        ref = sc.reference_at(t_flight)
+                        ctrl_ref = sc.reference_at(t_flight + offsets) if offsets.size else ref
                     c0 = time.perf_counter()
                     cmd = self.controller.update(t_flight, meas, ctrl_ref)
                     solve_s = time.perf_counter() - c0

@@ -8,6 +8,7 @@ clear ConfigError.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -85,6 +86,16 @@ def place(backend, x: np.ndarray, scenario: Scenario) -> None:
         start = centre + d * shift
         x[st.X_POS:st.X_POS + 3] = (start[0], start[1], scenario.z_ref_m)
         x[st.X_VEL:st.X_VEL + 3] = d * scenario.speed_m_s
+
+
+def ground_reference(scenario: Scenario, rest_z_m: float) -> Scenario:
+    """``ground-roll``: the altitude reference at the cage's rest height (the outer controllers' altitude channel
+    at equilibrium while the thrust share is commanded; a reference 1 m above the floor would have them plan full
+    thrust, which a model-based controller's rotor limits turn into no torque authority, and an offset-free
+    observer into a runaway thrust disturbance). Other kinds unchanged."""
+    if scenario.kind != "ground-roll":
+        return scenario
+    return replace(scenario, z_ref_m=float(rest_z_m))
 
 
 def commanded_thrust(params: Params, scenario: Scenario, command: Command, euler_rad) -> Command:

@@ -16,10 +16,11 @@ import numpy as np
 from ..atomic import atomic_write_text
 from ..control.base import Controller, preview_offsets
 from ..control.safety import safe_command
+from ..model.state import X_Z
 from ..params import Params
 from . import kernel as K
 from .backends import PlantBackend
-from .contact_scenarios import check_contact_kind, commanded_thrust, place
+from .contact_scenarios import check_contact_kind, commanded_thrust, ground_reference, place
 from .link import LinkChannel
 from .metrics import compute_metrics
 from .scenarios import Scenario
@@ -187,6 +188,7 @@ def simulate(params: Params, controller: Controller, scenario: Scenario, *, plan
                      duration_hint_s=scenario.duration_s, backend=plant, log_rate_hz=log_rate_hz,
                      initial_offsets=scenario.initial_offsets(),
                      placement=lambda backend, x: place(backend, x, scenario))
+    scenario = ground_reference(scenario, veh.x[X_Z])  # placed on the floor: hold the altitude it rests at
     link = LinkChannel(scenario.latency_s, scenario.loss, np.random.default_rng(seeds[1]))
     controller.reset()
     controller.set_input_delay(scenario.latency_s)
