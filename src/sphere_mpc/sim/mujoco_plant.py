@@ -51,30 +51,25 @@ FL_SCRATCH = 12
 FL_LEN = FL_SCRATCH + 5 * N_STATE + 3 * pm.W_LEN + 4
 
 
-@intrinsic
-def _f64_ptr(typingctx, addr):
-    """An int64 address as a ``float64*`` (for ``numba.carray``)."""
-    if not isinstance(addr, types.Integer):
-        return None
-    sig = types.CPointer(types.float64)(addr)
+def _address_as_pointer(dtype):
+    """An intrinsic turning an int64 address into a ``dtype*`` (for ``numba.carray``)."""
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    @intrinsic
+    def cast(typingctx, addr):
+        if not isinstance(addr, types.Integer):
+            return None
+        sig = types.CPointer(dtype)(addr)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(dtype)))
+
+        return sig, codegen
+
+    return cast
 
 
-@intrinsic
-def _i64_ptr(typingctx, addr):
-    """An int64 address as an ``int64*``."""
-    if not isinstance(addr, types.Integer):
-        return None
-    sig = types.CPointer(types.int64)(addr)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
-
-    return sig, codegen
+_f64_ptr = _address_as_pointer(types.float64)
+_i64_ptr = _address_as_pointer(types.int64)
 
 
 @intrinsic
