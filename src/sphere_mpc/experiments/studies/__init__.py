@@ -46,6 +46,7 @@ from .loss import LossStudy
 from .paper_values import PAPER_ARPI, PAPER_FIG9_OVERSHOOT_BOUND_DEG, PAPER_TABLE4
 from .section_v import SEED_SECTION_V, GroundTrackingStudy, PushStudy
 from .section_v_delay import GroundDelayStudy
+from .section_v_sensitivity import SensitivityStudy
 from .section_v_surfaces import ContactTorqueStudy, GroundArpiStudy, SurfacesStudy
 from .step import StepStudy
 from .suppression import SuppressionStudy
@@ -58,8 +59,8 @@ __all__ = [
     "PAPER_TABLE4", "PID", "SEED_ARPI", "SEED_SECTION_V", "SEED_SINGLE", "SEED_TABLE4", "SIM_OVERRIDES", "TABLE4_ROWS",
     "TUNED_LABEL", "ArpiStudy", "CollisionStudy", "Context", "ControllerSpec", "DelayStudy", "DisturbanceStudy",
     "ContactTorqueStudy", "GroundArpiStudy", "GroundDelayStudy", "GroundTrackingStudy", "PushStudy", "SECTION_V",
-    "SurfacesStudy", "LossStudy", "StepStudy", "Study", "StudyConfig", "SuppressionStudy", "Table4Study",
-    "VoltageStudy", "claims_rows",
+    "SensitivityStudy", "SurfacesStudy", "LossStudy", "StepStudy", "Study", "StudyConfig", "SuppressionStudy",
+    "Table4Study", "VoltageStudy", "claims_rows",
     "make_config", "make_trial", "mean_sd", "merge", "num",
 ]
 
@@ -67,7 +68,8 @@ __all__ = [
 CLAIMS_ORDER = ("table4", "step", "disturbance", "suppression", "collision", "delay", "loss", "arpi", "voltage",
                 "fig12", "fig13_14", "fig15_16", "fig17", "fig18", "contact_torque")
 #: section V's studies on the contact vehicle (main parameter set only), in the report's order
-SECTION_V = (GroundTrackingStudy, PushStudy, GroundDelayStudy, SurfacesStudy, GroundArpiStudy, ContactTorqueStudy)
+SECTION_V = (GroundTrackingStudy, PushStudy, GroundDelayStudy, SurfacesStudy, SensitivityStudy, GroundArpiStudy,
+             ContactTorqueStudy)
 
 
 def claims_rows(per_set: Mapping[str, Mapping[str, Study]]) -> list[dict[str, Any]]:
