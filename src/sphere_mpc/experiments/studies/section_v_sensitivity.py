@@ -189,6 +189,15 @@ class SensitivityStudy(SectionVStudy):
                 line.sort(key=lambda c: c.bump_m)
                 parts.append(f"on gravel at thrust {DEFAULT_THRUST_FRACTION:g}, by bump height: " + flips_text(
                     [c.bump_m * 100 for c in line], [bool(self._all_good(c, s.label)) for c in line], "{:g} cm"))
+            by_thrust = {f: sorted((c for c in self.cells if c.surface == "gravel" and c.thrust_fraction == f),
+                                   key=lambda c: c.bump_m) for f in THRUST_FRACTIONS}
+            if sum(len(v) > 1 for v in by_thrust.values()) > 1:  # a full grid: the relief each thrust tolerates
+                tol = []
+                for f, col in by_thrust.items():
+                    ok = [c.bump_m for c in col if self._all_good(c, s.label)]
+                    tol.append(f"{f:g}: " + (f"{max(ok) * 100:g} cm" if ok else "none"))
+                parts.append("on gravel, the largest bump height with every seed good, by thrust fraction: "
+                             + ", ".join(tol))
             for surface in ("gravel", "lawn", "hardwood"):
                 bump = self.default_bump_m if surface == "gravel" else None
                 col = sorted((c for c in self.cells if c.surface == surface and c.bump_m == bump),
