@@ -37,7 +37,9 @@ THRUST_FRACTIONS = (0.6, 0.7, 0.8, 0.9)
 #: gravel relief [m]: flat (a heightfield 1 µm high: scenes.py's floor for 0) up to twice the default 1 cm; 1 and
 #: 2.5 mm added after a first look showed the verdict flips below 5 mm
 BUMP_HEIGHTS_M = (0.0, 0.001, 0.0025, 0.005, 0.01, 0.02)
-QUICK_BUMP_HEIGHTS_M = (0.0, 0.001, 0.005, 0.01, 0.02)
+QUICK_BUMP_HEIGHTS_M = (0.0, 0.005, 0.01, 0.02)
+#: quick: lawn and hardwood at the two ends only (Fig. 17 runs them at the default 0.8)
+QUICK_FLAT_THRUST_FRACTIONS = (0.6, 0.9)
 #: quick mode: two seeds, 4 s (Fig. 17's quick length, so its gravel cell is Fig. 17's runs), PID and MPC-PID
 QUICK_SEEDS = 2
 QUICK_SPECS = (PID, MPC_PID)
@@ -67,14 +69,15 @@ class Cell:
 def grid_cells(quick: bool, default_bump_m: float) -> list[Cell]:
     """Full: gravel's bump heights x thrust fractions, lawn and hardwood x thrust fractions. Quick: gravel's bump
     heights at the default thrust and the thrust fractions at the default bump (a cross), lawn and hardwood x
-    thrust fractions."""
+    thrust fractions at the two ends."""
     cells: list[Cell] = []
     if quick:
         cells += [Cell("gravel", h, DEFAULT_THRUST_FRACTION) for h in QUICK_BUMP_HEIGHTS_M]
         cells += [Cell("gravel", default_bump_m, f) for f in THRUST_FRACTIONS if f != DEFAULT_THRUST_FRACTION]
+        cells += [Cell(s, None, f) for s in ("lawn", "hardwood") for f in QUICK_FLAT_THRUST_FRACTIONS]
     else:
         cells += [Cell("gravel", h, f) for h in BUMP_HEIGHTS_M for f in THRUST_FRACTIONS]
-    cells += [Cell(s, None, f) for s in ("lawn", "hardwood") for f in THRUST_FRACTIONS]
+        cells += [Cell(s, None, f) for s in ("lawn", "hardwood") for f in THRUST_FRACTIONS]
     return list(dict.fromkeys(cells))  # the default bump may be one of the listed heights
 
 
