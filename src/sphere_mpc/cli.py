@@ -172,6 +172,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         metrics["scene"] = args.scene or "air"
         metrics["contact_fraction"] = result.counters["contact_fraction"]
         metrics["max_contact_force_n"] = result.counters["max_contact_force_n"]
+        if scenario.kind == "wall-hit":  # the first touch after free flight: the hit
+            metrics["impact_time_s"] = result.counters["impact_time_s"]
+            metrics["impact_speed_m_s"] = result.counters["impact_speed_m_s"]
     metrics["log_rate_hz"] = args.log_rate_hz or params.timing.inner_rate_hz
     if result.stop_reason is not StopReason.COMPLETED:
         print(f"warning: the run stopped early: {result.stop_reason} at t={result.t_s[-1]:.3f} s "

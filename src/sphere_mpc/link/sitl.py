@@ -166,9 +166,9 @@ def make_vehicle(config: SitlConfig):
     def vehicle(seed: int, **kw):
         backend = make_plant_backend(config.plant, params, config.scene)  # rigid + a non-air scene: refused
         placement = None
-        if config.start == "ground":
-            on_floor = Scenario(kind="ground-roll", z_ref_m=config.initial_z_m)
-            placement = lambda b, x: place(b, x, on_floor)  # noqa: E731 - no floor under the origin: one line
+        if config.plant == "mujoco":  # on the floor, or hovering; either way not inside the scene's geometry
+            start = Scenario(kind="ground-roll" if config.start == "ground" else "hover", z_ref_m=config.initial_z_m)
+            placement = lambda b, x: place(b, x, start)  # noqa: E731 - no floor under the origin: one line
         return VehicleSim(params, seed=seed, initial_z_m=config.initial_z_m, backend=backend, placement=placement,
                           **kw)
 

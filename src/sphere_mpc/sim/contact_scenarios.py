@@ -66,26 +66,65 @@ def place(backend, x: np.ndarray, scenario: Scenario) -> None:
                 break
             x[st.X_Z] += R - clear + _GAP_M
     elif scenario.kind == "wall-hit":
-        R, off = backend.contact.cage_radius_m, backend.contact.cage_center_offset_m
-        ang = math.radians(scenario.wall_angle_deg)
-        base = (0.0, 1.0) if scenario.axis == "roll" else (1.0, 0.0)
-        d = np.array([base[0] * math.cos(ang) - base[1] * math.sin(ang),
-                      base[0] * math.sin(ang) + base[1] * math.cos(ang), 0.0])
-        centre = np.array([0.0, 0.0, scenario.z_ref_m + off])
-        dist = backend.ray_m(centre, d)
-        if not math.isfinite(dist):
-            raise ConfigError(f"scene '{backend.scene}' has no wall in the approach direction from its origin "
-                              f"at {scenario.z_ref_m:g} m: scenario 'wall-hit' needs one (the room scene has four)")
-        if dist - R < 0:
-            raise ConfigError(f"scene '{backend.scene}': the cage does not fit between the origin and the wall")
-        # start WALL_LEAD_S of flight before the wall: ahead of the origin, or behind it (as far as there is room)
-        shift = dist - R - scenario.speed_m_s * WALL_LEAD_S
-        if shift < 0:
-            behind = backend.ray_m(centre, -d)
-            shift = max(shift, -(behind - R - 0.05)) if math.isfinite(behind) else shift
-        start = centre + d * shift
-        x[st.X_POS:st.X_POS + 3] = (start[0], start[1], scenario.z_ref_m)
-        x[st.X_VEL:st.X_VEL + 3] = d * scenario.speed_m_s
+        _place_at_wall(backend, x, scenario)
+    # every kind: the cage must not start inside the scene's geometry
+    what = backend.overlap(x) if hasattr(backend, "overlap") else None
+    if what is not None:
+        p = x[st.X_POS:st.X_POS + 3]
+        raise ConfigError(f"scene '{backend.scene}': the vehicle's start at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m "
+                          f"overlaps '{what}': move the scene's geometry away from where scenario "
+                          f"'{scenario.kind}' starts")
+
+
+def launch_speed_m_s(P: np.ndarray, impact_speed_m_s: float, run_up_m: float) -> float:
+    """The speed to start level flight at so that, slowed by the drag model alone (still air), the vehicle
+    arrives ``run_up_m`` later at ``impact_speed_m_s``: m v dv/dx = -(k1 v + k2 v^2) gives
+    ``v(x) = (v0 + k1/k2) exp(-k2 x / m) - k1/k2``."""
+    m, k1, k2 = P[pm.P_MASS], P[pm.P_DRAG_LIN], P[pm.P_DRAG_QUAD]
+    if k2 <= 0.0:
+        return impact_speed_m_s + k1 * run_up_m / m
+    return (impact_speed_m_s + k1 / k2) * math.exp(k2 * run_up_m / m) - k1 / k2
+
+
+def _place_at_wall(backend, x: np.ndarray, scenario: Scenario) -> None:
+    """wall-hit: find the wall along the commanded axis's direction (roll: +y, pitch and yaw: +x) from the
+    scene's origin at ``z_ref_m``, aim at the point straight ahead on it at ``wall_angle_deg`` from its normal,
+    and start WALL_LEAD_S of run-up before it (shorter where the scene leaves less room: said in one line if too
+    little) at the launch speed that arrives at ``speed_m_s``."""
+    c = backend.contact
+    R, off = c.cage_radius_m, c.cage_center_offset_m
+    base = np.array([0.0, 1.0, 0.0]) if scenario.axis == "roll" else np.array([1.0, 0.0, 0.0])
+    centre = np.array([0.0, 0.0, scenario.z_ref_m + off])
+    dist, normal, gid = backend.ray(centre, base)
+    where = f"from the scene's origin at {scenario.z_ref_m:g} m along {'+y' if scenario.axis == 'roll' else '+x'}"
+    if not math.isfinite(dist):
+        raise ConfigError(f"scene '{backend.scene}' has no wall {where}: scenario 'wall-hit' needs one "
+                          "(the room scene has four)")
+    n = np.array([normal[0], normal[1], 0.0])
+    if np.linalg.norm(n) < 0.5:  # the surface ahead is a floor or a ceiling, not a wall
+        raise ConfigError(f"scene '{backend.scene}': the surface {where} is not a wall (its normal is not "
+                          "horizontal)")
+    n /= np.linalg.norm(n)
+    if n @ base > 0:
+        n = -n
+    hit_centre = centre + base * dist + n * R  # the cage touching the wall straight ahead
+    a = math.radians(scenario.wall_angle_deg)
+    inward = -n
+    d = np.array([inward[0] * math.cos(a) - inward[1] * math.sin(a), inward[0] * math.sin(a) + inward[1] * math.cos(a),
+                  0.0])
+    run_up = scenario.speed_m_s * WALL_LEAD_S
+    room = backend.ray_m(hit_centre - d * 1e-3, -d) - R - 0.05  # free flight behind the aim point
+    if room < min(run_up, 0.05):
+        raise ConfigError(f"scene '{backend.scene}': no room for a wall-hit run-up at {scenario.wall_angle_deg:g} deg "
+                          f"(free {max(room, 0.0):.2f} m behind the aim point)")
+    run_up = min(run_up, room)
+    start = hit_centre - d * run_up
+    ahead = backend.ray(start, d)
+    if ahead[2] != gid:
+        raise ConfigError(f"scene '{backend.scene}': something stands between the start and the wall "
+                          f"(geom {backend.model.geom(ahead[2]).name or ahead[2]})")
+    x[st.X_POS:st.X_POS + 3] = (start[0], start[1], scenario.z_ref_m)
+    x[st.X_VEL:st.X_VEL + 3] = d * launch_speed_m_s(backend.P, scenario.speed_m_s, run_up)
 
 
 def ground_reference(scenario: Scenario, rest_z_m: float) -> Scenario:

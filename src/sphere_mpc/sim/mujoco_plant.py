@@ -38,7 +38,7 @@ from ..model.plant import N_STATE, X_QUAT, X_ROTOR, X_SOC, actuation, battery_te
 from ..params import ContactParams
 from .native import NATIVE_STEP_SIGNATURE
 from .plant_base import PlantBackend, PlantKind
-from .scenes import TOUCH_SENSOR, VEHICLE_BODY, build_scene, libmujoco, mujoco_module
+from .scenes import CAGE_GEOM, TOUCH_SENSOR, VEHICLE_BODY, build_scene, libmujoco, mujoco_module
 
 # ---- the step's context: int64 array of addresses --------------------------------------------------------------
 CX_MJ_STEP, CX_MODEL, CX_DATA, CX_QPOS, CX_QVEL, CX_CTRL, CX_XFRC, CX_TOUCH, CX_FLOATS, CX_CFRC = range(10)
@@ -47,7 +47,8 @@ CX_LEN = 10
 FL_RADIUS, FL_ROLL_RES, FL_DEADBAND = 0, 1, 2
 FL_STEPS, FL_CONTACT_STEPS, FL_MAX_FORCE, FL_LAST_FORCE = 3, 4, 5, 6
 FL_OFFSET, FL_MU_GROUND, FL_MU_WALL, FL_STICK_GAIN = 7, 8, 9, 10
-FL_SCRATCH = 12
+FL_IMPACT_STEP, FL_IMPACT_SPEED = 11, 12  # the first touch after a free step: step number (-1: none), speed m/s
+FL_SCRATCH = 14
 FL_LEN = FL_SCRATCH + 5 * N_STATE + 3 * pm.W_LEN + 4
 
 
@@ -212,6 +213,7 @@ def mujoco_plant_step(P_, n_p, x_, duty_, f_ext_, tau_ext_, wind_, dt, ctx):  # 
         qvel[3 + i] = x[10 + i]
     for i in range(4):
         qpos[3 + i] = x[X_QUAT + i]
+    v0x, v0y, v0z = x[3], x[4], x[5]
     actuator_step_and_wrench(P, x, w_ss, i_bat, numba.carray(f_ext_, (3,)), numba.carray(tau_ext_, (3,)),
                              numba.carray(wind_, (3,)), dt, scratch, wavg)
     d = P[pm.P_ARM]
@@ -233,6 +235,10 @@ def mujoco_plant_step(P_, n_p, x_, duty_, f_ext_, tau_ext_, wind_, dt, ctx):  # 
         x[X_QUAT + i] = qpos[3 + i]
     # the touch sensor holds the normal force of the contacts at the step's start (MuJoCo's forward pass)
     touch = numba.carray(_f64_ptr(c[CX_TOUCH]), (1,))[0]
+    if touch > 0.0 and fl[FL_LAST_FORCE] <= 0.0 and fl[FL_IMPACT_STEP] < 0.0 and fl[FL_STEPS] > 0.0:
+        # the forward pass saw the state at this step's start: the speed it arrived with
+        fl[FL_IMPACT_STEP] = fl[FL_STEPS]
+        fl[FL_IMPACT_SPEED] = math.sqrt(v0x * v0x + v0y * v0y + v0z * v0z)
     fl[FL_LAST_FORCE] = touch
     fl[FL_STEPS] += 1.0
     if touch > 0.0:
@@ -311,6 +317,7 @@ class MujocoBody(PlantBackend):
         mujoco.mj_forward(self.model, d)
         self.floats[FL_LAST_FORCE] = float(d.sensordata[self._sadr])
         self.floats[FL_STEPS:FL_LAST_FORCE] = 0.0
+        self.floats[FL_IMPACT_STEP], self.floats[FL_IMPACT_SPEED] = -1.0, math.nan
 
     def load_rigid_state(self, x: np.ndarray) -> None:
         d, qa, va = self.data, self._qadr, self._vadr
@@ -325,16 +332,49 @@ class MujocoBody(PlantBackend):
         return int(mujoco_plant_step.address), int(self.ctx.ctypes.data)
 
     # ---- what the scene offers ------------------------------------------------------------------------------
-    def ray_m(self, origin, direction) -> float:
-        """Distance (m) from ``origin`` along unit ``direction`` to the nearest scene geom (the vehicle
-        excluded), or inf."""
+    def ray(self, origin, direction) -> tuple[float, np.ndarray, int]:
+        """``(distance m, surface normal, geom id)`` from ``origin`` along unit ``direction`` to the nearest
+        static scene geom (the vehicle and anything that moves are looked through), or ``(inf, 0, -1)``."""
         mujoco = mujoco_module()
-        gid = np.zeros(1, dtype=np.int32)
-        dist = mujoco.mj_ray(self.model, self.data, np.asarray(origin, float), np.asarray(direction, float),
-                             None, 1, self.body_id, gid)
-        return math.inf if dist < 0 else float(dist)
+        m = self.model
+        o, dvec = np.asarray(origin, float).copy(), np.asarray(direction, float)
+        travelled = 0.0
+        for _ in range(64):  # past moving bodies, one hit at a time
+            gid, normal = np.zeros(1, dtype=np.int32), np.zeros(3)
+            dist = mujoco.mj_ray(m, self.data, o, dvec, None, 1, self.body_id, gid, normal)
+            if dist < 0:
+                return math.inf, np.zeros(3), -1
+            if m.body_weldid[m.geom_bodyid[gid[0]]] == 0:  # welded to the world: static
+                return travelled + float(dist), normal, int(gid[0])
+            step = float(dist) + 1e-6
+            o = o + dvec * step
+            travelled += step
+        return math.inf, np.zeros(3), -1  # pragma: no cover (64 stacked moving bodies)
+
+    def ray_m(self, origin, direction) -> float:
+        """Distance (m) along ``direction`` to the nearest static scene geom, or inf (:meth:`ray`)."""
+        return self.ray(origin, direction)[0]
+
+    def overlap(self, x: np.ndarray, tolerance_m: float = 1e-3) -> str | None:
+        """The name (or number) of a scene geom the cage at state ``x`` penetrates by more than
+        ``tolerance_m``, or None. MuJoCo's data is left at ``x`` (the backend's reset reloads it)."""
+        mujoco = mujoco_module()
+        m, d = self.model, self.data
+        self.load_rigid_state(x)
+        mujoco.mj_forward(m, d)
+        cage = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, CAGE_GEOM)
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if cage in (con.geom1, con.geom2) and con.dist < -tolerance_m:
+                other = con.geom2 if con.geom1 == cage else con.geom1
+                return m.geom(other).name or f"geom {other}"
+        return None
 
     def stats(self) -> dict:
         steps = self.floats[FL_STEPS]
+        hit = self.floats[FL_IMPACT_STEP]
         return {"contact_fraction": float(self.floats[FL_CONTACT_STEPS] / steps) if steps else 0.0,
-                "max_contact_force_n": float(self.floats[FL_MAX_FORCE])}
+                "max_contact_force_n": float(self.floats[FL_MAX_FORCE]),
+                # the first touch after contact-free flight (a wall hit's impact), or None
+                "impact_time_s": float(hit / self.plant_rate_hz) if hit >= 0 else None,
+                "impact_speed_m_s": float(self.floats[FL_IMPACT_SPEED]) if hit >= 0 else None}

@@ -17,9 +17,10 @@ Contact kinds (the MuJoCo backend, ``--plant mujoco``; :mod:`.contact_scenarios`
                  at ``step_time_s`` (or ``reference``) while the collective thrust carries ``thrust_fraction`` of
                  the weight (default :data:`GROUND_THRUST_FRACTION`): the tilted thrust pushes the cage along the
                  ground (paper section V, Figs. 12, 15-17);
-``wall-hit``     fly level at ``z_ref_m`` at ``speed_m_s`` into the nearest wall, reached ``WALL_LEAD_S`` after the
-                 start; the approach runs along the axis whose attitude the hit disturbs (roll: +y, pitch and yaw:
-                 +x) turned by ``wall_angle_deg`` about the vertical (0: head-on).
+``wall-hit``     fly level at ``z_ref_m`` into the wall found along the axis whose attitude the hit disturbs (roll:
+                 +y, pitch and yaw: +x, from the scene's origin), arriving at ``speed_m_s`` (the launch speed
+                 makes up for the drag) at ``wall_angle_deg`` from the wall's normal, after a run-up of about
+                 1 s (shorter where the scene leaves less room; ``contact_scenarios._place_at_wall``).
 
 Any kind may carry its own commanded-axis reference, ``reference`` (:class:`Reference`; TOML table
 ``[scenario.reference]``): ``segments`` (hold / ramp / sine pieces) or ``t_s`` + ``angle_deg`` samples
@@ -248,7 +249,7 @@ class Scenario:
     # collective thrust as a share of the hover thrust (tilt-compensated), replacing the altitude hold;
     # None: altitude hold (ground-roll: GROUND_THRUST_FRACTION)
     thrust_fraction: float | None = ranged(None, 0.0, 2.0)
-    speed_m_s: float = ranged(2.0, 0.0, 20.0, "m/s")  # wall-hit approach speed (20 m/s: a racing quadrotor)
+    speed_m_s: float = ranged(2.0, 0.0, 20.0, "m/s", lo_open=True)  # wall-hit impact speed (20 m/s: a racer)
     wall_angle_deg: float = ranged(0.0, -80.0, 80.0, "deg")  # wall-hit approach, from head-on
     wind: Wind = field(default_factory=Wind)
     disturbances: tuple[Disturbance, ...] = ()

@@ -52,6 +52,7 @@ WALL_FRICTION_NUMERIC = "wall_friction"
 ROOM_HALF_WIDTH_M = 3.0
 ROOM_HEIGHT_M = 3.0
 GRAVEL_HALF_SIZE_M = 30.0  # 60 m x 60 m: a 15 s run at 2-3 m/s stays on it from the centre
+MAX_HFIELD_POINTS = 9_000_000  # ~36 MB of float32 per model copy (every run copies the model)
 
 
 #: MuJoCo's warnings of this process (its default handler appends them to MUJOCO_LOG.TXT in the working
@@ -153,6 +154,23 @@ def integrator_for(contact_possible: bool) -> str:
     return "RK4" if not contact_possible else "implicitfast"
 
 
+def _first_non_finite(model) -> str | None:
+    """The first of the compiled model's numeric arrays holding a NaN or an infinity (MuJoCo compiles a NaN in
+    a position or size without complaint, and the vehicle's state then diverges at the first contact)."""
+    first = ("geom_pos", "geom_size", "geom_quat", "body_pos", "body_quat", "body_mass", "geom_friction",
+             "geom_solref", "hfield_size", "hfield_data", "mesh_vert")  # what a scene's author writes
+    for name in (*first, *dir(model)):
+        if name.startswith("_"):
+            continue
+        try:
+            v = getattr(model, name)
+        except Exception:  # noqa: BLE001 (properties the bindings cannot build for this model)
+            continue
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and not np.isfinite(v).all():
+            return f"model.{name}"
+    return None
+
+
 def _gravel_heights(c: ContactParams, n: int) -> np.ndarray:
     """Normalised (0..1) elevations of the gravel heightfield: one uniform random height per grid point."""
     rng = np.random.default_rng(np.random.SeedSequence([c.gravel_seed, 0x6AA7E1]))
@@ -225,6 +243,12 @@ def _compiled(scene: str, contact: ContactParams, timestep_s: float, gravity_m_s
     except Exception as exc:
         msg = " ".join(str(exc).split())
         raise ConfigError(f"scene '{scene}' does not compile with the vehicle: {msg[:300]}") from None
+    if model.nhfielddata > MAX_HFIELD_POINTS:
+        raise ConfigError(f"scene '{scene}': heightfields of {model.nhfielddata:,} points, more than "
+                          f"{MAX_HFIELD_POINTS:,} (a 5 cm grid over 150 m x 150 m); use a coarser grid")
+    bad = _first_non_finite(model)
+    if bad is not None:
+        raise ConfigError(f"scene '{scene}': non-finite value (NaN or inf) in {bad}")
     if scene == "gravel":
         hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, "gravel")
         n = int(model.hfield_nrow[hid])
