@@ -40,6 +40,11 @@ SCENE_FILES = {
     "friction.xml": '<mujoco><custom><numeric name="ground_friction" data="9"/></custom>'
                     '<worldbody><geom type="plane" size="5 5 0.1"/></worldbody></mujoco>',
     "nofloor.xml": '<mujoco><worldbody><geom type="box" pos="5 5 1" size="0.2 0.2 0.2"/></worldbody></mujoco>',
+    "nan.xml": '<mujoco><worldbody><geom type="plane" size="5 5 .1" pos="0 0 nan"/></worldbody></mujoco>',
+    "inside.xml": '<mujoco><worldbody><geom type="plane" size="5 5 .1"/>'
+                  '<geom name="slab" type="box" pos="0 0 1" size="0.5 0.5 0.1"/></worldbody></mujoco>',
+    "huge.xml": '<mujoco><asset><hfield name="h" nrow="4000" ncol="4000" size="10 10 .1 .1"/></asset>'
+                '<worldbody><geom type="hfield" hfield="h"/></worldbody></mujoco>',
 }
 
 CASES = [  # (argv after "simulate", scene file to write or None, words the one line must carry)
@@ -53,6 +58,13 @@ CASES = [  # (argv after "simulate", scene file to write or None, words the one 
     (["--plant", "mujoco", "--scene", "{d}/reserved.xml"], "reserved.xml", ("reserved",)),
     (["--plant", "mujoco", "--scene", "{d}/friction.xml"], "friction.xml", ("ground_friction", "[0, 5]")),
     (["--scenario", "ground-roll"], None, ("contact backend",)),
+    (["--plant", "mujoco", "--scene", "{d}/nan.xml"], "nan.xml", ("non-finite", "geom_pos")),
+    (["--plant", "mujoco", "--scene", "{d}/inside.xml"], "inside.xml", ("overlaps 'slab'",)),
+    (["--plant", "mujoco", "--scene", "{d}/huge.xml"], "huge.xml", ("heightfields of 16,000,000 points",)),
+    (["--plant", "mujoco", "--scene", ""], None, ("empty scene name",)),
+    (["--plant", "mujoco", "--scene", "{d}"], None, ("is a directory",)),
+    (["--plant", "mujoco", "--scene", "room", "--scenario", "wall-hit", "--speed-m-s", "0"], None, ("speed_m_s",)),
+    (["--plant", "mujoco", "--scene", "room", "--speed-m-s", "2"], None, ("applies to --scenario wall-hit",)),
 ]
 
 
@@ -109,5 +121,5 @@ def test_mujoco_warnings_write_no_log_file_into_the_working_directory(tmp_path, 
                      '<worldbody><geom type="plane" size="1 1 1"/></worldbody></mujoco>')
     monkeypatch.chdir(tmp_path)
     rc, _, err = _run(["simulate", "--plant", "mujoco", "--scene", str(scene), "--duration-s", "0.1"], capsys)
-    assert rc == 2 and "rolling_resistance" in err
+    assert rc == 2 and "numeric" in err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -77,7 +77,10 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, with_controller: bool 
     p.add_argument("--speed-m-s", type=float, default=None,
                    help="wall-hit: approach speed (default 2 m/s)")
     p.add_argument("--wall-angle-deg", type=float, default=None,
-                   help="wall-hit: approach angle from head-on, about the vertical (default 0)")
+                   help="wall-hit: approach angle from the wall's normal, about the vertical (default 0: head-on)")
+    p.add_argument("--thrust-fraction", type=float, default=None,
+                   help="collective thrust as a share of the hover thrust, tilt-compensated, instead of the "
+                        "altitude hold (default: ground-roll 0.8, other kinds the altitude hold)")
     p.add_argument("--scenario-file", default=None, metavar="TOML",
                    help="scenario as TOML (any Scenario field: wind, disturbances, mass_scale, ...); flags override")
 
@@ -126,8 +129,15 @@ def scenario_from_args(args: argparse.Namespace):
     flags = {"kind": args.scenario, "axis": args.axis, "angle_deg": args.angle_deg, "duration_s": args.duration_s,
              "latency_s": None if args.latency_ms is None else args.latency_ms / 1000.0, "loss": args.loss,
              "seed": args.seed, "speed_m_s": getattr(args, "speed_m_s", None),
-             "wall_angle_deg": getattr(args, "wall_angle_deg", None)}
+             "wall_angle_deg": getattr(args, "wall_angle_deg", None),
+             "thrust_fraction": getattr(args, "thrust_fraction", None)}
     data.update({k: v for k, v in flags.items() if v is not None})
+    kind = data.get("kind", "step")
+    for flag, key, kinds in (("--speed-m-s", "speed_m_s", ("wall-hit",)),
+                             ("--wall-angle-deg", "wall_angle_deg", ("wall-hit",)),
+                             ("--thrust-fraction", "thrust_fraction", None)):
+        if flags.get(key) is not None and kinds is not None and kind not in kinds:
+            raise ConfigError(f"{flag} applies to --scenario {' / '.join(kinds)} only, not '{kind}'")
     return Scenario.from_dict(data)
 
 

@@ -149,4 +149,4 @@ def make_plant_backend(name: str, params=None, scene: str | None = None) -> Plan
         raise ConfigError(f"unknown plant backend '{name}' (known: {', '.join(PLANT_BACKENDS)})")
     if name not in CONTACT_BACKENDS and scene not in (None, "air"):
         raise ConfigError(f"plant '{name}' simulates free air only: scene '{scene}' needs --plant mujoco")
-    return PLANT_BACKENDS[name](scene or "air", params if params is not None else Params())
+    return PLANT_BACKENDS[name]("air" if scene is None else scene, params if params is not None else Params())

@@ -182,8 +182,12 @@ def resolve_scene(scene: str | Path) -> str:
     s = str(scene)
     if s in SCENES:
         return s
-    if s.lower().endswith(".xml") or "/" in s or Path(s).suffix:
+    if not s.strip():
+        raise ConfigError(f"empty scene name (known: {', '.join(SCENES)}, or an MJCF file *.xml)")
+    if s.lower().endswith(".xml") or "/" in s or Path(s).suffix or Path(s).is_dir():
         p = Path(s)
+        if p.is_dir():
+            raise ConfigError(f"scene '{s}' is a directory, not an MJCF file")
         if not p.is_file():
             raise ConfigError(f"scene file '{s}' not found")
         return str(p.resolve())
