@@ -284,7 +284,7 @@ PUSH_DURATION_S = 0.1
 PUSH_FORCE_N = 2.5
 #: Fig. 14's push, calibrated once so that MPC-PID's peak roll change on hardwood is about 30° (docs/section-v.md;
 #: the table shows the peak of each run, and a test checks the calibration still holds)
-LARGE_PUSH_FORCE_N = 5.75
+LARGE_PUSH_FORCE_N = 6.0
 
 
 def push(force_n: float, lever_m: float) -> list[dict[str, Any]]:
