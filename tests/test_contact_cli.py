@@ -121,5 +121,5 @@ def test_mujoco_warnings_write_no_log_file_into_the_working_directory(tmp_path, 
                      '<worldbody><geom type="plane" size="1 1 1"/></worldbody></mujoco>')
     monkeypatch.chdir(tmp_path)
     rc, _, err = _run(["simulate", "--plant", "mujoco", "--scene", str(scene), "--duration-s", "0.1"], capsys)
-    assert rc == 2 and "numeric" in err
+    assert rc == 2 and "rolling_resistance" in err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

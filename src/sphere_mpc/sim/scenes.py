@@ -250,9 +250,6 @@ def _compiled(scene: str, contact: ContactParams, timestep_s: float, gravity_m_s
     if model.nhfielddata > MAX_HFIELD_POINTS:
         raise ConfigError(f"scene '{scene}': heightfields of {model.nhfielddata:,} points, more than "
                           f"{MAX_HFIELD_POINTS:,} (a 5 cm grid over 150 m x 150 m); use a coarser grid")
-    bad = _first_non_finite(model)
-    if bad is not None:
-        raise ConfigError(f"scene '{scene}': non-finite value (NaN or inf) in {bad}")
     if scene == "gravel":
         hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, "gravel")
         n = int(model.hfield_nrow[hid])
@@ -268,10 +265,14 @@ def _compiled(scene: str, contact: ContactParams, timestep_s: float, gravity_m_s
             raise ConfigError(f"scene '{scene}': numeric '{name}' must be in [0, {hi:g}], got {v}")
         return v
 
-    return model, SceneInfo(name=scene, surface=surface, rolling_resistance=numeric(ROLLING_NUMERIC, 0.0, 1.0),
-                            ground_friction=numeric(GROUND_FRICTION_NUMERIC, c.hardwood_friction, 5.0),
-                            wall_friction=numeric(WALL_FRICTION_NUMERIC, c.wall_friction, 5.0),
-                            contact_possible=contact_possible)
+    info = SceneInfo(name=scene, surface=surface, rolling_resistance=numeric(ROLLING_NUMERIC, 0.0, 1.0),
+                     ground_friction=numeric(GROUND_FRICTION_NUMERIC, c.hardwood_friction, 5.0),
+                     wall_friction=numeric(WALL_FRICTION_NUMERIC, c.wall_friction, 5.0),
+                     contact_possible=contact_possible)
+    bad = _first_non_finite(model)  # after the named numerics, whose own message is clearer
+    if bad is not None:
+        raise ConfigError(f"scene '{scene}': non-finite value (NaN or inf) in {bad}")
+    return model, info
 
 
 def build_scene(scene: str | Path, contact: ContactParams, *, timestep_s: float, gravity_m_s2: float,
