@@ -99,3 +99,35 @@ def test_a_start_inside_the_scene_geometry_is_refused(tmp_path):
     b.bind(pm.pack_params(p))
     with pytest.raises(ConfigError, match="overlaps 'slab'"):
         place(b, pm.initial_state(p), Scenario(kind="step"))
+
+
+@pytest.mark.parametrize(("axis", "speed_m_s", "angle_deg"), [("roll", 5.0, 40.0), ("pitch", 20.0, 45.0)])
+def test_a_fast_oblique_wall_hit_in_the_room_shortens_its_run_up_instead_of_failing(axis, speed_m_s, angle_deg):
+    # the run-up would need 5 m / 20 m at 40-45 deg: the side walls cut it; the hit still arrives at the speed
+    p = Params()
+    sc = Scenario(kind="wall-hit", axis=axis, speed_m_s=speed_m_s, wall_angle_deg=angle_deg, duration_s=1.2)
+    r = simulate(p, make_controller("pid", p), sc, plant=make_plant_backend("mujoco", p, "room"))
+    assert r.counters["impact_speed_m_s"] == pytest.approx(speed_m_s, rel=0.01)
+    assert r.counters["impact_time_s"] < 1.0  # shortened
+
+
+def test_a_post_beside_the_path_shortens_the_run_up_to_behind_it(tmp_path):
+    # a post whose face is 0.12 m from the path's centre line: a line misses it, the cage (R = 0.2 m) would not
+    scene = tmp_path / "post.xml"
+    scene.write_text('<mujoco><worldbody><geom type="plane" size="10 10 .1"/>'
+                     '<geom name="wall" type="box" pos="3.1 0 1.5" size="0.1 5 1.5"/>'
+                     '<geom name="post" type="box" pos="1.5 0.22 1" size="0.1 0.1 1"/></worldbody></mujoco>')
+    p = Params()
+    sc = Scenario(kind="wall-hit", axis="pitch", speed_m_s=2.0, duration_s=1.5)
+    b = make_plant_backend("mujoco", p, str(scene))
+    r = simulate(p, make_controller("pid", p), sc, plant=b)
+    x0 = r.column("x_m")[0]
+    corner = np.hypot(x0 - 1.6, 0.12)  # the post's nearest edge (x = 1.6, y = 0.12) from the start
+    assert x0 > 1.6 and corner > p.contact.cage_radius_m  # starts past the post, clear of it
+    assert r.counters["impact_speed_m_s"] == pytest.approx(2.0, rel=0.01)
+    assert np.max(np.abs(r.column("y_m"))) < 0.01  # no sideways knock from the post (drift: ~3 mm)
+
+
+def test_wall_hit_refuses_a_thrust_share():
+    with pytest.raises(ConfigError, match="thrust_fraction"):
+        Scenario(kind="wall-hit", thrust_fraction=0.5)

@@ -22,6 +22,9 @@ from .scenarios import CONTACT_KINDS, Scenario
 
 #: wall-hit: the cage reaches the wall this long after the start (room to settle level first)
 WALL_LEAD_S = 1.0
+RUN_UP_STEP_M = 0.02  # samples of the run-up's path (the cage is 0.4 m across)
+RUN_UP_CLEARANCE_M = 0.03  # the path keeps this far from everything but the target wall
+MIN_RUN_UP_M = 0.05
 _RAY_FROM_M = 50.0  # ground-roll: look for the floor from this high above the origin
 _GAP_M = 1e-4  # start with the cage this far above the floor (no initial penetration)
 
@@ -72,8 +75,7 @@ def place(backend, x: np.ndarray, scenario: Scenario) -> None:
     if what is not None:
         p = x[st.X_POS:st.X_POS + 3]
         raise ConfigError(f"scene '{backend.scene}': the vehicle's start at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m "
-                          f"overlaps '{what}': move the scene's geometry away from where scenario "
-                          f"'{scenario.kind}' starts")
+                          f"overlaps '{what}': move the scene's geometry away from the start")
 
 
 def launch_speed_m_s(P: np.ndarray, impact_speed_m_s: float, run_up_m: float) -> float:
@@ -100,10 +102,11 @@ def _place_at_wall(backend, x: np.ndarray, scenario: Scenario) -> None:
     if not math.isfinite(dist):
         raise ConfigError(f"scene '{backend.scene}' has no wall {where}: scenario 'wall-hit' needs one "
                           "(the room scene has four)")
+    if abs(normal[2]) > 0.5:  # steeper than 60 deg only: a ramp or a floor ahead is not a wall
+        tilt = math.degrees(math.acos(min(abs(normal[2]), 1.0)))
+        raise ConfigError(f"scene '{backend.scene}': the surface {where} is not a wall (inclined {tilt:.0f} deg; "
+                          "a wall is steeper than 60 deg)")
     n = np.array([normal[0], normal[1], 0.0])
-    if np.linalg.norm(n) < 0.5:  # the surface ahead is a floor or a ceiling, not a wall
-        raise ConfigError(f"scene '{backend.scene}': the surface {where} is not a wall (its normal is not "
-                          "horizontal)")
     n /= np.linalg.norm(n)
     if n @ base > 0:
         n = -n
@@ -112,17 +115,21 @@ def _place_at_wall(backend, x: np.ndarray, scenario: Scenario) -> None:
     inward = -n
     d = np.array([inward[0] * math.cos(a) - inward[1] * math.sin(a), inward[0] * math.sin(a) + inward[1] * math.cos(a),
                   0.0])
+    # the run-up: sample the cage's path back from the aim point; it must keep RUN_UP_CLEARANCE_M from everything
+    # but the target wall (a swept sphere, not a line: posts beside the path and low obstacles count)
     run_up = scenario.speed_m_s * WALL_LEAD_S
-    room = backend.ray_m(hit_centre - d * 1e-3, -d) - R - 0.05  # free flight behind the aim point
-    if room < min(run_up, 0.05):
-        raise ConfigError(f"scene '{backend.scene}': no room for a wall-hit run-up at {scenario.wall_angle_deg:g} deg "
-                          f"(free {max(room, 0.0):.2f} m behind the aim point)")
-    run_up = min(run_up, room)
+    s_m = np.arange(RUN_UP_STEP_M, run_up + RUN_UP_STEP_M / 2, RUN_UP_STEP_M)
+    s_m = np.append(s_m[s_m < run_up], run_up)
+    com = [hit_centre - d * s - np.array([0.0, 0.0, off]) for s in s_m]
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    blocked = backend.first_blocked(com, q, clearance_m=RUN_UP_CLEARANCE_M, ignore_geom=gid)
+    if blocked is not None:
+        k, what = blocked
+        run_up = float(s_m[k - 1]) if k > 0 else 0.0
+        if run_up < MIN_RUN_UP_M:
+            raise ConfigError(f"scene '{backend.scene}': no room for a wall-hit run-up at {scenario.wall_angle_deg:g} "
+                              f"deg: '{what}' stands within {s_m[k]:.2f} m of the aim point on the wall")
     start = hit_centre - d * run_up
-    ahead = backend.ray(start, d)
-    if ahead[2] != gid:
-        raise ConfigError(f"scene '{backend.scene}': something stands between the start and the wall "
-                          f"(geom {backend.model.geom(ahead[2]).name or ahead[2]})")
     x[st.X_POS:st.X_POS + 3] = (start[0], start[1], scenario.z_ref_m)
     x[st.X_VEL:st.X_VEL + 3] = d * launch_speed_m_s(backend.P, scenario.speed_m_s, run_up)
 

@@ -34,6 +34,7 @@ from numba.extending import intrinsic
 
 from ..errors import ConfigError
 from ..model import plant as pm
+from ..model import state as st
 from ..model.plant import N_STATE, X_QUAT, X_ROTOR, X_SOC, actuation, battery_terminal, rotor_speed_from_duty
 from ..params import ContactParams
 from .native import NATIVE_STEP_SIGNATURE
@@ -358,16 +359,36 @@ class MujocoBody(PlantBackend):
     def overlap(self, x: np.ndarray, tolerance_m: float = 1e-3) -> str | None:
         """The name (or number) of a scene geom the cage at state ``x`` penetrates by more than
         ``tolerance_m``, or None. MuJoCo's data is left at ``x`` (the backend's reset reloads it)."""
+        hit = self.first_blocked([x[0:3]], x[6:10], clearance_m=-tolerance_m)
+        return None if hit is None else hit[1]
+
+    def first_blocked(self, positions_m, quaternion, *, clearance_m: float, ignore_geom: int = -1
+                      ) -> tuple[int, str] | None:
+        """``(index, geom name)`` of the first centre-of-mass position (attitude ``quaternion``) at which the cage
+        comes closer than ``clearance_m`` (negative: penetrates deeper than that) to a scene geom other than
+        ``ignore_geom``, or None: a swept-sphere check by samples (MuJoCo's own collision with the cage's margin
+        raised for the check). MuJoCo's data is left at the last sample (the backend's reset reloads it)."""
         mujoco = mujoco_module()
         m, d = self.model, self.data
-        self.load_rigid_state(x)
-        mujoco.mj_forward(m, d)
         cage = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, CAGE_GEOM)
-        for i in range(d.ncon):
-            con = d.contact[i]
-            if cage in (con.geom1, con.geom2) and con.dist < -tolerance_m:
-                other = con.geom2 if con.geom1 == cage else con.geom1
-                return m.geom(other).name or f"geom {other}"
+        margin0 = float(m.geom_margin[cage])
+        m.geom_margin[cage] = max(clearance_m, 0.0)
+        try:
+            x = np.zeros(st.N_STATE)
+            x[st.X_QUAT:st.X_QUAT + 4] = quaternion
+            for i, p in enumerate(positions_m):
+                x[st.X_POS:st.X_POS + 3] = p
+                self.load_rigid_state(x)
+                mujoco.mj_forward(m, d)
+                for k in range(d.ncon):
+                    con = d.contact[k]
+                    if cage not in (con.geom1, con.geom2):
+                        continue
+                    other = con.geom2 if con.geom1 == cage else con.geom1
+                    if other != ignore_geom and con.dist < clearance_m:
+                        return i, m.geom(other).name or f"geom {other}"
+        finally:
+            m.geom_margin[cage] = margin0
         return None
 
     def stats(self) -> dict:

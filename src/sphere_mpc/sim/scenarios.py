@@ -249,7 +249,7 @@ class Scenario:
     # collective thrust as a share of the hover thrust (tilt-compensated), replacing the altitude hold;
     # None: altitude hold (ground-roll: GROUND_THRUST_FRACTION)
     thrust_fraction: float | None = ranged(None, 0.0, 2.0)
-    speed_m_s: float = ranged(2.0, 0.0, 20.0, "m/s", lo_open=True)  # wall-hit impact speed (20 m/s: a racer)
+    speed_m_s: float = ranged(2.0, 0.01, 20.0, "m/s")  # wall-hit impact speed (20 m/s: a racer)
     wall_angle_deg: float = ranged(0.0, -80.0, 80.0, "deg")  # wall-hit approach, from head-on
     wind: Wind = field(default_factory=Wind)
     disturbances: tuple[Disturbance, ...] = ()
@@ -288,6 +288,8 @@ class Scenario:
         if self.tracking_profile not in TRACKING_PROFILES:
             raise ConfigError(f"unknown tracking_profile '{self.tracking_profile}' "
                               f"(known: {', '.join(TRACKING_PROFILES)})")
+        if self.kind == "wall-hit" and self.thrust_fraction is not None:
+            raise ConfigError("wall-hit flies level on the altitude hold: thrust_fraction does not apply to it")
         if self.reference is not None and not isinstance(self.reference, Reference):
             raise ConfigError("scenario reference must be a sim.scenarios.Reference")
         for name, cap in (("initial_attitude_sd_deg", 10.0), ("initial_rate_sd_deg_s", 60.0)):

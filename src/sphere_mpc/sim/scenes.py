@@ -154,7 +154,7 @@ def integrator_for(contact_possible: bool) -> str:
     return "RK4" if not contact_possible else "implicitfast"
 
 
-def _first_non_finite(model) -> str | None:
+def _first_non_finite(model, prefix: str = "model") -> str | None:
     """The first of the compiled model's numeric arrays holding a NaN or an infinity (MuJoCo compiles a NaN in
     a position or size without complaint, and the vehicle's state then diverges at the first contact)."""
     first = ("geom_pos", "geom_size", "geom_quat", "body_pos", "body_quat", "body_mass", "geom_friction",
@@ -166,8 +166,10 @@ def _first_non_finite(model) -> str | None:
             v = getattr(model, name)
         except Exception:  # noqa: BLE001 (properties the bindings cannot build for this model)
             continue
+        if isinstance(v, float) and not math.isfinite(v):
+            return f"{prefix}.{name}"
         if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and not np.isfinite(v).all():
-            return f"model.{name}"
+            return f"{prefix}.{name}"
     return None
 
 
@@ -188,6 +190,8 @@ def resolve_scene(scene: str | Path) -> str:
         p = Path(s)
         if p.is_dir():
             raise ConfigError(f"scene '{s}' is a directory, not an MJCF file")
+        if p.exists() and not p.is_file():
+            raise ConfigError(f"scene '{s}' is not a regular file")
         if not p.is_file():
             raise ConfigError(f"scene file '{s}' not found")
         return str(p.resolve())
@@ -236,7 +240,14 @@ def _compiled(scene: str, contact: ContactParams, timestep_s: float, gravity_m_s
     # an accelerometer makes MuJoCo compute cfrc_ext (the contact wrench on the body) in every forward pass
     spec.add_sensor(name="sphere_mpc_accel", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=COM_SITE)
+    points = sum(int(h.nrow) * int(h.ncol) for h in spec.hfields)  # before compiling: it allocates them
+    if points > MAX_HFIELD_POINTS:
+        raise ConfigError(f"scene '{scene}': heightfields of {points:,} points, more than {MAX_HFIELD_POINTS:,} "
+                          "(a 5 cm grid over 150 m x 150 m); use a coarser grid")
     contact_possible = user_geoms > 0
+    # the scene's own flags and overrides go: the contact model, gravity and the integrator are the tool's
+    spec.option.disableflags = 0
+    spec.option.enableflags = 0
     spec.option.timestep = timestep_s
     spec.option.gravity = [0.0, 0.0, -gravity_m_s2]
     spec.option.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator_for(contact_possible).upper())
@@ -269,7 +280,7 @@ def _compiled(scene: str, contact: ContactParams, timestep_s: float, gravity_m_s
                      ground_friction=numeric(GROUND_FRICTION_NUMERIC, c.hardwood_friction, 5.0),
                      wall_friction=numeric(WALL_FRICTION_NUMERIC, c.wall_friction, 5.0),
                      contact_possible=contact_possible)
-    bad = _first_non_finite(model)  # after the named numerics, whose own message is clearer
+    bad = _first_non_finite(model) or _first_non_finite(model.opt, "model.opt")  # after the named numerics
     if bad is not None:
         raise ConfigError(f"scene '{scene}': non-finite value (NaN or inf) in {bad}")
     return model, info
