@@ -44,6 +44,12 @@ def plot_runs(results: Sequence, path: str | Path, title: str | None = None) -> 
             extra = f", in contact {frac:.1%} of steps" if frac is not None else ""
             axes[4].plot(r.t_s, r.column("x_m"), lw=1.1, label=f"x ({lbl}{extra})")
             axes[4].plot(r.t_s, r.column("y_m"), lw=1.1, ls="--", label=f"y ({lbl})")
+    for r in results:  # a wall hit: where it happened
+        t_hit = r.counters.get("impact_time_s")
+        if r.scenario.kind == "wall-hit" and t_hit is not None:
+            for a in axes:
+                a.axvline(t_hit, color="0.5", lw=0.8, ls=":")
+            axes[0].annotate("impact", (t_hit, 0.0), xytext=(4, 4), textcoords="offset points", fontsize=8)
     last = results[-1]
     for i in range(4):
         axes[2].plot(last.t_s, last.rotor_speed_rad_s[:, i], lw=1.0, label=f"w{i + 1} ({last.controller_name})")

@@ -471,6 +471,10 @@ class GroundStation:
                     self.stats.predicted_cycles += state is TelemetryState.PREDICTED
                     if ground_pending:
                         sc, ground_pending = ground_reference(sc, meas.z_m), False
+                        c = self.params.contact
+                        if meas.z_m > c.cage_radius_m + abs(c.cage_center_offset_m) + 0.1:  # not on a z = 0 floor
+                            self.event("ground-roll off the floor", f"the vehicle is at {meas.z_m:.2f} m: the altitude "
+                                       "reference holds it there (start the SITL with --start ground)")
                         ref = sc.reference_at(t_flight)
                         ctrl_ref = sc.reference_at(t_flight + offsets) if offsets.size else ref
                     c0 = time.perf_counter()
