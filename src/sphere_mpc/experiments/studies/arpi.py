@@ -16,10 +16,9 @@ from .common import (
     TUNED_LABEL,
     Context,
     Study,
-    _color,
     _fmt,
     _nan,
-    _plt,
+    arpi_boxplot,
     claim_row,
     make_trial,
     mean_sd,
@@ -113,22 +112,7 @@ class ArpiStudy(Study):
             )
         )
         if self.params is self.ctx.main and rows:
-            plt = _plt()
-            fig, ax = plt.subplots(figsize=(6.5, 4))
-            data = [[v for v in vals[s.label] if math.isfinite(v)] for s in self.specs]
-            ax.boxplot(data, tick_labels=[s.label for s in self.specs], showmeans=True)
-            rng = np.random.default_rng(0)  # horizontal jitter of the dots only
-            for j, d in enumerate(data):
-                ax.scatter(
-                    j + 1 + rng.uniform(-0.12, 0.12, len(d)),
-                    d,
-                    s=10,
-                    alpha=0.6,
-                    color=_color(self.specs[j].label),
-                )
-            ax.set_ylabel("ARPI = amplitude / IAE (1/s)")
-            ax.set_title(f"ARPI over {n} trials per controller ({self.params.name})")
-            ax.grid(axis="y", alpha=0.3)
+            fig = arpi_boxplot(self.specs, vals, f"ARPI over {n} trials per controller ({self.params.name})")
             sec.figures.append(
                 Figure(
                     "fig18_arpi",

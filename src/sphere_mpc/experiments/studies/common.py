@@ -217,6 +217,21 @@ def _color(label: str) -> str | None:
     return COLORS.get(label)
 
 
+def arpi_boxplot(specs: Sequence[Any], vals: Mapping[str, Sequence[float]], title: str):
+    """The ARPI figure of the free-air and the ground study: a box per controller with its trials as dots."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    data = [[v for v in vals[s.label] if math.isfinite(v)] for s in specs]
+    ax.boxplot(data, tick_labels=[s.label for s in specs], showmeans=True)
+    rng = np.random.default_rng(0)  # horizontal jitter of the dots only
+    for j, d in enumerate(data):
+        ax.scatter(j + 1 + rng.uniform(-0.12, 0.12, len(d)), d, s=10, alpha=0.6, color=_color(specs[j].label))
+    ax.set_ylabel("ARPI = amplitude / IAE (1/s)")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    return fig
+
+
 def _series(r: Mapping[str, Any] | None) -> dict[str, np.ndarray] | None:
     if not r or not r.get("ok", True) or "series" not in r:
         return None

@@ -19,10 +19,9 @@ from .common import (
     MPC_PID,
     PID,
     Context,
-    _color,
     _fmt,
-    _plt,
     _series,
+    arpi_boxplot,
     claim_row,
     make_trial,
     mean_sd,
@@ -160,16 +159,7 @@ class GroundArpiStudy(SectionVStudy):
             f"{ARPI_TARGETS_DEG[1]:g}° by the seed (the same for every controller), {self.ctx.cfg.step_s:g} s each; "
             f"the paper: about {PAPER_FIG18_EXPERIMENTS} experiments."])
         sec.tables.append(table("fig18_ground_arpi", "Fig. 18: ARPI on the ground [1/s]", rows))
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(6.5, 4))
-        data = [[v for v in vals[s.label] if math.isfinite(v)] for s in self.specs]
-        ax.boxplot(data, tick_labels=[s.label for s in self.specs], showmeans=True)
-        rng = np.random.default_rng(0)  # horizontal jitter of the dots only
-        for j, d in enumerate(data):
-            ax.scatter(j + 1 + rng.uniform(-0.12, 0.12, len(d)), d, s=10, alpha=0.6, color=_color(self.specs[j].label))
-        ax.set_ylabel("ARPI = amplitude / IAE (1/s)")
-        ax.set_title(f"ARPI over {self.n} ground runs per controller")
-        ax.grid(axis="y", alpha=0.3)
+        fig = arpi_boxplot(self.specs, vals, f"ARPI over {self.n} ground runs per controller")
         sec.figures.append(Figure("fig18_ground_arpi", "Fig. 18: ARPI on the ground", figure_png(fig),
                                   "Definition ours (the paper gives none): amplitude / IAE."))
         return sec
