@@ -134,12 +134,15 @@ class SectionVStudy(Study):
     """A section-V study: the comparison set on the contact plant, ``self.seeds`` shared by every case."""
 
     figure = "Fig. ?"
+    #: (quick, full) length of each run, s
+    durations_s: tuple[float, float] = (4.0, 6.0)
 
     def __init__(self, ctx: Context, params: Params) -> None:
         super().__init__(ctx)
         self.params = params
         self.specs: list[ControllerSpec] = ctx.comparison(params)
         self.quick = ctx.cfg.quick
+        self.duration_s = self.durations_s[0] if self.quick else self.durations_s[1]
         self.seeds = [SEED_SECTION_V + i for i in range(n_seeds(self.quick, ctx.cfg.claim_seeds))]
 
     def ground(self, duration_s: float, **extra: Any) -> dict[str, Any]:
@@ -299,10 +302,10 @@ class PushStudy(SectionVStudy):
     name = "fig13_14"
     figure = "Figs. 13-14"
     title = "Figs. 13-14 (section V.B): pushes on the cage resting on the ground, contact vehicle"
+    durations_s = (3.0, 4.0)
 
     def __init__(self, ctx: Context, params: Params) -> None:
         super().__init__(ctx, params)
-        self.duration_s = 3.0 if self.quick else 4.0
         c = params.contact
         self.lever_m = c.cage_radius_m + c.cage_center_offset_m  # top of the cage above the centre of mass
         self.cases = {"push (Fig. 13)": PUSH_FORCE_N, "large push (Fig. 14)": LARGE_PUSH_FORCE_N}

@@ -57,10 +57,10 @@ class GroundDelayStudy(SectionVStudy):
     name = "fig15_16"
     figure = "Figs. 15-16"
     title = "Figs. 15-16 (section V.C): input delay while rolling on the ground, contact vehicle"
+    durations_s = (4.5, 6.0)
 
     def __init__(self, ctx: Context, params: Params) -> None:
         super().__init__(ctx, params)
-        self.duration_s = 4.5 if self.quick else 6.0
         self.fig15 = f"{FIG15_LATENCY_S * 1000:g} ms (Fig. 15)"
         self.fig16 = {f"MPC-PID, {lat * 1000:g} ms": lat for lat in FIG16_LATENCIES_S}
         self.mpc = [s for s in self.specs if s.label == MPC_PID.label]

@@ -108,6 +108,7 @@ def flips_text(values: Sequence[float], all_good: Sequence[bool], fmt: str) -> s
 
 
 class SensitivityStudy(SectionVStudy):
+    # durations_s: Fig. 17's (the base class's default), so its default cell is Fig. 17's runs
     name = "fig17_sensitivity"
     figure = "Fig. 17"
     title = ("Fig. 17: how its verdicts move with the unstated choices (gravel relief, thrust share, run length), "
@@ -115,7 +116,6 @@ class SensitivityStudy(SectionVStudy):
 
     def __init__(self, ctx: Context, params: Params, cells: Sequence[Cell] | None = None) -> None:
         super().__init__(ctx, params)
-        self.duration_s = 4.0 if self.quick else 6.0  # Fig. 17's lengths
         self.default_bump_m = params.contact.gravel_bump_height_m
         self.cells = list(cells) if cells is not None else grid_cells(self.quick, self.default_bump_m)
         if self.quick:

@@ -69,7 +69,6 @@ class SurfacesStudy(SectionVStudy):
 
     def __init__(self, ctx: Context, params: Params) -> None:
         super().__init__(ctx, params)
-        self.duration_s = 4.0 if self.quick else 6.0
         self.cases = {f"{scene} {deg:g}°": (scene, deg) for scene, deg in PAPER_FIG17_TARGETS_DEG.items()}
 
     def trials(self) -> list[Trial]:
@@ -197,7 +196,6 @@ class ContactTorqueStudy(SectionVStudy):
 
     def __init__(self, ctx: Context, params: Params) -> None:
         super().__init__(ctx, params)
-        self.duration_s = 4.0 if self.quick else 6.0
         cand = [MPC_PID, SUPPRESSION_OFF, PLAIN_MPC, OFFSET_FREE, PID]
         self.specs = [s for s in cand if s.kind in ctx.available]
         self.cases = {f"{scene} {SKID_TARGET_DEG:g}°": scene for scene in SKID_SCENES}
