@@ -133,11 +133,9 @@ def scenario_from_args(args: argparse.Namespace):
              "thrust_fraction": getattr(args, "thrust_fraction", None)}
     data.update({k: v for k, v in flags.items() if v is not None})
     kind = data.get("kind", "step")
-    for flag, key, kinds in (("--speed-m-s", "speed_m_s", ("wall-hit",)),
-                             ("--wall-angle-deg", "wall_angle_deg", ("wall-hit",)),
-                             ("--thrust-fraction", "thrust_fraction", None)):
-        if flags.get(key) is not None and kinds is not None and kind not in kinds:
-            raise ConfigError(f"{flag} applies to --scenario {' / '.join(kinds)} only, not '{kind}'")
+    for flag, key in (("--speed-m-s", "speed_m_s"), ("--wall-angle-deg", "wall_angle_deg")):
+        if flags[key] is not None and kind != "wall-hit":  # (a thrust share with wall-hit: Scenario refuses it)
+            raise ConfigError(f"{flag} applies to --scenario wall-hit only, not '{kind}'")
     return Scenario.from_dict(data)
 
 
