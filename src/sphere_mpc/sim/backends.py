@@ -135,7 +135,7 @@ PLANT_BACKENDS = {
     ScipyRigidBody.name: lambda scene, params: ScipyRigidBody(),
     "mujoco": _mujoco_backend,
 }
-#: the backends whose bodies have a cage that touches a scene
+#: the backends whose bodies have a cage that touches a scene (their class sets ``touches_scene``)
 CONTACT_BACKENDS = ("mujoco",)
 
 

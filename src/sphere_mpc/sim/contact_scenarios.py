@@ -31,7 +31,7 @@ _GAP_M = 1e-4  # start with the cage this far above the floor (no initial penetr
 
 def check_contact_kind(scenario: Scenario, backend) -> None:
     """A contact kind needs the contact backend: one line otherwise."""
-    if scenario.kind in CONTACT_KINDS and getattr(backend, "name", "rigid") != "mujoco":
+    if scenario.kind in CONTACT_KINDS and not getattr(backend, "touches_scene", False):  # None: the rigid default
         raise ConfigError(f"scenario '{scenario.kind}' needs the contact backend (--plant mujoco --scene ...)")
 
 
@@ -41,7 +41,7 @@ def check_start(params: Params, scenario: Scenario, backend) -> None:
     range) or has no place to start ``scenario`` (no floor, no wall). Uses a throwaway copy of the backend
     (``backend`` itself stays unbound: one backend object serves one run)."""
     check_contact_kind(scenario, backend)
-    if getattr(backend, "name", "rigid") != "mujoco":
+    if not getattr(backend, "touches_scene", False):
         return
     probe = type(backend)(backend.scene, backend.contact, plant_rate_hz=backend.plant_rate_hz)
     probe.bind(pm.pack_params(params, mass_scale=scenario.mass_scale, drag_scale=scenario.drag_scale))
@@ -71,7 +71,7 @@ def place(backend, x: np.ndarray, scenario: Scenario) -> None:
     elif scenario.kind == "wall-hit":
         _place_at_wall(backend, x, scenario)
     # every kind: the cage must not start inside the scene's geometry
-    what = backend.overlap(x) if hasattr(backend, "overlap") else None
+    what = backend.overlap(x) if backend.touches_scene else None
     if what is not None:
         p = x[st.X_POS:st.X_POS + 3]
         raise ConfigError(f"scene '{backend.scene}': the vehicle's start at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m "

@@ -259,6 +259,7 @@ class MujocoBody(PlantBackend):
 
     name = "mujoco"
     kind = PlantKind.NATIVE
+    touches_scene = True
 
     def __init__(self, scene: str = "air", contact: ContactParams | None = None, *, plant_rate_hz: int = 1000):
         self.scene = scene

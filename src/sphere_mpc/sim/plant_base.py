@@ -23,6 +23,8 @@ class PlantBackend:
 
     name = "?"
     kind = PlantKind.PYTHON
+    #: the body has a cage that touches a scene (floor, walls): it can be placed, and contact kinds run on it
+    touches_scene = False
 
     def bind(self, P: np.ndarray) -> None:
         """Receive the packed plant parameters (``model.plant.pack_params``: mass and drag already scaled)
